@@ -1,0 +1,248 @@
+"""Load volume data from the HDF5 results store, CSV or NPZ into one in-memory object.
+
+Formats (see ``docs/analysis.md``):
+
+* **HDF5**: a results file written by :mod:`analysis.store`.
+* **CSV** (ensemble): a header row with at least ``amplitude,replica,tap,volume``
+  (optional ``bulk_volume``); one row per (amplitude, replica, tap). Replicas and
+  taps are integers from 0; a missing (replica, tap) cell leaves that replica
+  incomplete (its row becomes NaN and is dropped, with a count, by the analyses).
+  Optional trajectory CSV: ``amplitude,tap,volume`` (optional ``bulk_volume``).
+* **NPZ**: ``amplitudes`` [n_A], ``volumes`` [n_A, replicas, taps+1] (NaN rows for
+  incomplete replicas); optional ``bulk_volumes`` (same shape),
+  ``trajectory_amplitudes`` [n_T] with ``trajectory_volumes`` [n_T, L] (trailing
+  NaN = shorter trajectory) and optional ``trajectory_bulk_volumes``,
+  ``n_particles`` (scalar), ``box_lengths`` [2].
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["VolumeData", "load_volumes", "DataError", "MEASURES"]
+
+MEASURES = ("volume", "bulk_volume")
+
+
+class DataError(ValueError):
+    """Input data that cannot be analysed; the message names the file and the problem."""
+
+
+@dataclass
+class VolumeData:
+    """Volume data of a run, in memory.
+
+    ``ensembles[A]``: float64 [replicas, taps+1] (NaN rows = incomplete replicas);
+    ``trajectories[A]``: float64 [L]; both for the chosen ``measure``.
+    """
+
+    source: str
+    measure: str
+    amplitudes: list
+    ensembles: dict
+    trajectories: dict = field(default_factory=dict)
+    n_particles: int | None = None
+    box_lengths: tuple | None = None
+    engine: str | None = None
+    engine_version: str | None = None
+    scene_text: str | None = None
+
+    def packing_fraction(self, volumes):
+        if not self.n_particles:
+            raise DataError(f"{self.source}: n_particles unknown, cannot compute packing fractions")
+        return self.n_particles * np.pi / 6.0 / np.asarray(volumes, dtype=np.float64)
+
+    def to_npz(self, path) -> None:
+        """Write this data in the NPZ format :func:`load_volumes` reads."""
+        amps = list(self.amplitudes)
+        R = max(v.shape[0] for v in self.ensembles.values())
+        T = max(v.shape[1] for v in self.ensembles.values())
+        vol = np.full((len(amps), R, T), np.nan)
+        for i, a in enumerate(amps):
+            e = self.ensembles[a]
+            vol[i, : e.shape[0], : e.shape[1]] = e
+        out = {"amplitudes": np.asarray(amps, dtype=np.float64), "volumes": vol}
+        if self.trajectories:
+            ta = sorted(self.trajectories)
+            L = max(self.trajectories[a].size for a in ta)
+            tv = np.full((len(ta), L), np.nan)
+            for i, a in enumerate(ta):
+                tv[i, : self.trajectories[a].size] = self.trajectories[a]
+            out["trajectory_amplitudes"] = np.asarray(ta, dtype=np.float64)
+            out["trajectory_volumes"] = tv
+        if self.n_particles:
+            out["n_particles"] = np.int64(self.n_particles)
+        if self.box_lengths:
+            out["box_lengths"] = np.asarray(self.box_lengths, dtype=np.float64)
+        np.savez(path, **out)
+
+
+def load_volumes(path, *, measure: str = "volume", trajectory_csv=None,
+                 n_particles: int | None = None) -> VolumeData:
+    """Load an HDF5 results store, an ensemble CSV (+ optional trajectory CSV) or an NPZ.
+
+    ``measure``: "volume" (the paper's V = Lx Ly (max z + 1/2)) or "bulk_volume".
+    ``n_particles`` supplies N for CSV/NPZ data without it (phi is only reported when known).
+    """
+    if measure not in MEASURES:
+        raise DataError(f"measure must be one of {MEASURES}, got {measure!r}")
+    p = Path(path)
+    if not p.exists():
+        raise DataError(f"data file {p} does not exist")
+    suffix = p.suffix.lower()
+    with open(p, "rb") as fh:
+        magic = fh.read(8)
+    if magic == b"\x89HDF\r\n\x1a\n":
+        data = _load_store(p, measure)
+    elif suffix == ".npz" or magic[:2] == b"PK":
+        data = _load_npz(p, measure)
+    elif suffix in (".csv", ".txt"):
+        data = _load_csv(p, measure)
+    else:
+        raise DataError(f"{p}: unknown data format (expected an HDF5 results file, .csv or .npz)")
+    if trajectory_csv is not None:
+        data.trajectories.update(_load_trajectory_csv(Path(trajectory_csv), measure))
+    if n_particles is not None:
+        if data.n_particles and int(n_particles) != data.n_particles:
+            raise DataError(f"{p}: n_particles={n_particles} given but the file says {data.n_particles}")
+        data.n_particles = int(n_particles)
+    if not data.amplitudes:
+        raise DataError(f"{p}: no ensemble data")
+    return data
+
+
+def _load_store(p: Path, measure: str) -> VolumeData:
+    from analysis.store import StoreError, open_results
+
+    try:
+        r = open_results(p)
+    except StoreError as exc:
+        raise DataError(str(exc)) from None
+    get = r.volumes if measure == "volume" else r.bulk_volumes
+    ens = {a: get(a) for a in r.amplitudes}
+    trajs = {}
+    for a in r.trajectory_amplitudes:
+        t = r.trajectory(a)["volumes" if measure == "volume" else "bulk_volumes"]
+        if t.size:
+            trajs[a] = t
+    return VolumeData(source=str(p), measure=measure, amplitudes=list(r.amplitudes), ensembles=ens,
+                      trajectories=trajs, n_particles=r.n_particles, box_lengths=r.box_lengths,
+                      engine=r.engine, engine_version=r.engine_version, scene_text=r.scene_text)
+
+
+def _load_npz(p: Path, measure: str) -> VolumeData:
+    try:
+        z = np.load(p, allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001 - any failure to read is the file's problem
+        raise DataError(f"{p}: cannot read as NPZ: {exc}") from None
+    with z:
+        keys = set(z.files)
+        vkey = "volumes" if measure == "volume" else "bulk_volumes"
+        for need in ("amplitudes", vkey):
+            if need not in keys:
+                raise DataError(f"{p}: NPZ has no array {need!r} (has {sorted(keys)})")
+        amps = np.asarray(z["amplitudes"], dtype=np.float64).reshape(-1)
+        vol = np.asarray(z[vkey], dtype=np.float64)
+        if vol.ndim != 3 or vol.shape[0] != amps.size:
+            raise DataError(f"{p}: {vkey} must have shape [n_amplitudes={amps.size}, replicas, taps+1], "
+                            f"got {vol.shape}")
+        if len(set(amps.tolist())) != amps.size:
+            raise DataError(f"{p}: duplicate amplitudes {amps.tolist()}")
+        ens = {float(a): vol[i] for i, a in enumerate(amps)}
+        trajs = {}
+        tkey = "trajectory_volumes" if measure == "volume" else "trajectory_bulk_volumes"
+        if "trajectory_amplitudes" in keys:
+            ta = np.asarray(z["trajectory_amplitudes"], dtype=np.float64).reshape(-1)
+            if tkey not in keys:
+                raise DataError(f"{p}: NPZ has trajectory_amplitudes but no {tkey!r}")
+            tv = np.asarray(z[tkey], dtype=np.float64)
+            if tv.ndim != 2 or tv.shape[0] != ta.size:
+                raise DataError(f"{p}: {tkey} must have shape [n_trajectories={ta.size}, taps], got {tv.shape}")
+            for i, a in enumerate(ta):
+                row = tv[i]
+                finite = np.flatnonzero(np.isfinite(row))
+                L = int(finite[-1]) + 1 if finite.size else 0
+                trajs[float(a)] = row[:L].copy()
+        n = int(z["n_particles"]) if "n_particles" in keys else None
+        box = tuple(float(x) for x in z["box_lengths"]) if "box_lengths" in keys else None
+    return VolumeData(source=str(p), measure=measure, amplitudes=sorted(ens), ensembles=ens,
+                      trajectories=trajs, n_particles=n, box_lengths=box)
+
+
+def _read_csv_columns(p: Path, required: tuple, value: str) -> dict[str, np.ndarray]:
+    try:
+        with open(p, newline="") as fh:
+            header = next(csv.reader(fh), None)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"{p}: cannot read as CSV: {exc}") from None
+    if not header:
+        raise DataError(f"{p}: empty CSV (expected a header with columns {', '.join(required)})")
+    cols = [h.strip().lower() for h in header]
+    need = tuple(required) + (value,)
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise DataError(f"{p}: CSV is missing column(s) {missing}; it has {cols}, "
+                        f"expected {', '.join(need)}")
+    idx = [cols.index(c) for c in need]
+    try:
+        arr = np.loadtxt(p, delimiter=",", skiprows=1, usecols=idx, ndmin=2, dtype=np.float64)
+    except ValueError as exc:
+        raise DataError(f"{p}: bad CSV value: {exc}") from None
+    if arr.shape[0] == 0:
+        raise DataError(f"{p}: CSV has a header but no rows")
+    out = {c: arr[:, k] for k, c in enumerate(need)}
+    for c in required:
+        if c == "amplitude":
+            continue
+        col = out[c]
+        if not np.all(np.isfinite(col)) or np.any(col != np.round(col)) or np.any(col < 0):
+            bad = int(np.flatnonzero(~np.isfinite(col) | (col != np.round(col)) | (col < 0))[0])
+            raise DataError(f"{p}: column {c!r} must hold non-negative integers (row {bad + 2})")
+    bad = ~np.isfinite(out[value])
+    if bad.any():
+        raise DataError(f"{p}: column {value!r} is not finite at row {int(np.argmax(bad)) + 2}")
+    if not np.all(np.isfinite(out["amplitude"])):
+        raise DataError(f"{p}: column 'amplitude' is not finite at row {int(np.argmax(~np.isfinite(out['amplitude']))) + 2}")
+    return out
+
+
+def _load_csv(p: Path, measure: str) -> VolumeData:
+    c = _read_csv_columns(p, ("amplitude", "replica", "tap"), measure)
+    ens = {}
+    for a in np.unique(c["amplitude"]):
+        sel = c["amplitude"] == a
+        r = c["replica"][sel].astype(np.int64)
+        t = c["tap"][sel].astype(np.int64)
+        v = c[measure][sel]
+        R, T = int(r.max()) + 1, int(t.max()) + 1
+        flat = r * T + t
+        if np.unique(flat).size != flat.size:
+            dup = flat[np.flatnonzero(np.diff(np.sort(flat)) == 0)[0]]
+            raise DataError(f"{p}: duplicate row for amplitude {a}, replica {dup // T}, tap {dup % T}")
+        grid = np.full((R, T), np.nan)
+        grid[r, t] = v
+        grid[np.isnan(grid).any(axis=1)] = np.nan  # a replica missing any tap is incomplete
+        ens[float(a)] = grid
+    return VolumeData(source=str(p), measure=measure, amplitudes=sorted(ens), ensembles=ens)
+
+
+def _load_trajectory_csv(p: Path, measure: str) -> dict:
+    if not p.exists():
+        raise DataError(f"trajectory file {p} does not exist")
+    c = _read_csv_columns(p, ("amplitude", "tap"), measure)
+    out = {}
+    for a in np.unique(c["amplitude"]):
+        sel = c["amplitude"] == a
+        t = c["tap"][sel].astype(np.int64)
+        order = np.argsort(t)
+        t = t[order]
+        if not np.array_equal(t, np.arange(t.size)):
+            gap = int(np.flatnonzero(t != np.arange(t.size))[0])
+            raise DataError(f"{p}: trajectory at amplitude {a} must have taps 0..L-1 once each "
+                            f"(problem at tap {gap})")
+        out[float(a)] = c[measure][sel][order]
+    return out
