@@ -82,7 +82,7 @@ def weighted_polyfit(x, y, sigma, degree: int) -> LinearFit:
     return LinearFit(coef=coef, cov=cov, chi2=chi2, dof=dof, p_value=p)
 
 
-def log_ratio(v1, v2, *, bins=60, range=None, min_count: int = 20):
+def log_ratio(v1, v2, *, bins="fd", range=None, min_count: int = 20):
     """Common-bin histograms and ln(rho1/rho2) with counting errors.
 
     Returns dict: edges, centres, counts1, counts2, mask (overlap bins), y, sigma
@@ -155,7 +155,7 @@ class EdwardsTest:
     ``v1`` is the sample at amplitude A1, ``v2`` at A2; y = ln(rho_A1 / rho_A2).
     """
 
-    def __init__(self, v1, v2, *, amplitudes=(None, None), bins=60, range=None, min_count: int = 20,
+    def __init__(self, v1, v2, *, amplitudes=(None, None), bins="fd", range=None, min_count: int = 20,
                  alpha: float = 0.01, tail_fraction: float = 0.25, crossover_fraction: float = 0.1):
         self.v1, self.v2 = v1, v2
         self.amplitudes = tuple(amplitudes)

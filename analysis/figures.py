@@ -67,10 +67,14 @@ def plot_ks_distances(results, *, ax=None, amplitude=None, colorbar=True):
     D, E, K = results.D, results.eps_star, results.K
     i = np.arange(D.shape[0])
     norm = Normalize(1, max(K, 2))
-    for k in range(K, 0, -1):  # k = 1 (black) drawn last, on top
-        col = D[:, k - 1]
-        ok = np.isfinite(col)
-        ax.plot(i[ok], col[ok], ".", ms=2.5, color=K_CMAP(norm(k)), rasterized=True)
+    # one scatter for all k, k = 1 (black) drawn last so it is on top
+    kk = np.broadcast_to(np.arange(1, K + 1), D.shape)[:, ::-1].ravel()
+    ii = np.broadcast_to(i[:, None], D.shape)[:, ::-1].ravel()
+    dd = D[:, ::-1].ravel()
+    order = np.argsort(-kk, kind="stable")
+    ok = np.isfinite(dd[order])
+    ax.scatter(ii[order][ok], dd[order][ok], c=kk[order][ok], cmap=K_CMAP, norm=norm, s=4,
+               linewidths=0, rasterized=True)
     ax.axhline(float(np.nanmax(E)), ls="--", color="tab:blue", lw=1.2,
                label=rf"$\epsilon^*$ = {np.nanmax(E):.4f} (n = {results.n_replicas})")
     if results.I is not None:

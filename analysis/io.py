@@ -18,6 +18,7 @@ Formats (see ``docs/analysis.md``):
 from __future__ import annotations
 
 import csv
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -189,7 +190,9 @@ def _read_csv_columns(p: Path, required: tuple, value: str) -> dict[str, np.ndar
                         f"expected {', '.join(need)}")
     idx = [cols.index(c) for c in need]
     try:
-        arr = np.loadtxt(p, delimiter=",", skiprows=1, usecols=idx, ndmin=2, dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "no data": reported below
+            arr = np.loadtxt(p, delimiter=",", skiprows=1, usecols=idx, ndmin=2, dtype=np.float64)
     except ValueError as exc:
         raise DataError(f"{p}: bad CSV value: {exc}") from None
     if arr.shape[0] == 0:

@@ -205,9 +205,12 @@ def ks_distances_sorted(samples: Sequence[np.ndarray], pairs, *, grid_size: int 
     if (sizes == 0).any():
         raise ValueError(f"sample {int(np.argmax(sizes == 0))} is empty")
     # Common grid: quantiles of a pooled subsample (equal-mass cells for typical samples).
+    # (no finer than the samples: cells then hold ~1 sample each already)
+    grid_size = int(max(4, min(grid_size, np.median(sizes))))
     take = max(1, int(np.ceil(grid_size * 8 / max(1, m))))
-    pool = np.concatenate([s[:: max(1, s.shape[0] // take)] for s in samples])
-    edges = np.unique(np.quantile(pool, np.linspace(0, 1, grid_size + 1)[1:-1]))
+    pool = np.sort(np.concatenate([s[:: max(1, s.shape[0] // take)] for s in samples]))
+    pick = np.round(np.linspace(0, pool.size - 1, grid_size + 1)[1:-1]).astype(np.int64)
+    edges = np.unique(pool[pick])
     # G[s, e]: counts <= edge, with sentinels for -inf (0) and +inf (n).
     G = np.empty((m, edges.size + 2), dtype=np.int64)
     G[:, 0] = 0

@@ -75,7 +75,7 @@ def _key(a) -> str:
 
 
 def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=None,
-            edwards_pairs=None, bins=60, min_count=20):
+            edwards_pairs=None, bins="fd", min_count=20):
     """Run every analysis on loaded data; returns (summary dict, objects for the figures)."""
     notes = []
     conv = {}
@@ -299,7 +299,7 @@ def _render_md(summary, figs: dict, title: str) -> str:
 
 def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha: float = 0.01,
                  c_method: str = "paper", n_particles: int | None = None, trajectory_csv=None,
-                 burn_in: int | None = None, edwards_pairs=None, bins: int = 60, min_count: int = 20,
+                 burn_in: int | None = None, edwards_pairs=None, bins="fd", min_count: int = 20,
                  fig1_amplitude=None, histogram_taps=None, title: str | None = None) -> dict:
     """Analyse ``source`` (a path or a VolumeData) and write the report into ``outdir``.
 
