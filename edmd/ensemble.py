@@ -1,0 +1,366 @@
+"""Ensembles: work units, their execution, and a results file that loses nothing.
+
+A *work unit* is one replica at one amplitude: prepare the bed from the
+replica's seed, tap it ``[tapping] taps`` times, return the per-tap arrays.
+:func:`run_unit` is a top-level function of plain data (the scene's canonical
+TOML text, the amplitude, the replica index and its seed), so it runs the same
+in this process, in a local process pool and on a Dask cluster, and its result
+is a pure function of its arguments: the same scene gives bitwise the same
+numbers whatever the executor, worker count or completion order.
+
+Prepared beds depend on (scene, replica seed) only, never on the amplitude, so
+every amplitude of an ensemble starts from the same rho_0.
+
+The parent process is the only writer of the results file
+(:mod:`analysis.store`): each finished unit is written, and flagged complete,
+as soon as it arrives. A run killed at any moment leaves a readable file, and
+``resume=True`` computes only the missing units, giving a file bitwise equal to
+an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from edmd.scene import Scene, SceneError, replica_seed
+
+__all__ = [
+    "ENGINE",
+    "EnsembleError",
+    "OutputExistsError",
+    "Interrupted",
+    "RunSummary",
+    "run_unit",
+    "prepare_scene_bed",
+    "open_store",
+    "run_ensemble",
+    "snapshot_dir_for",
+]
+
+ENGINE = "edmd"
+PER_TAP = ("volumes", "bulk_volumes", "kinetic_energy", "events")
+
+
+class EnsembleError(RuntimeError):
+    """A run could not start or a work unit failed; the message says which and why."""
+
+
+class OutputExistsError(EnsembleError):
+    """The output file exists and neither resume nor force was asked for."""
+
+
+class Interrupted(EnsembleError):
+    """The run was interrupted (Ctrl-C); everything finished so far is on disk."""
+
+    def __init__(self, message: str, done: int, total: int):
+        super().__init__(message)
+        self.done = done
+        self.total = total
+
+
+@dataclass
+class RunSummary:
+    output: str
+    units_total: int
+    units_done_before: int
+    units_run: int
+    wall_seconds: float
+    events: int
+    taps: int
+    executor: str
+    snapshot_files: list = field(default_factory=list)
+
+    @property
+    def events_per_second(self) -> float:
+        return self.events / self.wall_seconds if self.wall_seconds > 0 else math.nan
+
+    @property
+    def taps_per_second(self) -> float:
+        return self.taps / self.wall_seconds if self.wall_seconds > 0 else math.nan
+
+
+# =========================================================================== the work unit
+def engine_version() -> str:
+    try:
+        from edmd import __version__
+        return str(__version__)
+    except ImportError:  # pragma: no cover
+        return "unknown"
+
+
+def prepare_scene_bed(scene: Scene, seed: int, **overrides):
+    """The prepared bed of one replica: ``edmd.protocol.prepare_bed`` with the scene's values.
+
+    An engine ValueError (e.g. a ``phi_initial`` that insertion cannot reach) is
+    re-raised as :class:`SceneError` naming the scene file.
+    """
+    from edmd.protocol import prepare_bed
+
+    sy, pr = scene.system, scene.preparation
+    kwargs = dict(
+        restitution=scene.make_restitution(),
+        gravity=sy.gravity,
+        equilibration_collisions_per_particle=pr.equilibration_collisions_per_particle,
+        settle_time=pr.settle_time,
+        method=pr.method,
+        seed=int(seed),
+    )
+    kwargs.update(overrides)
+    try:
+        return prepare_bed(sy.n_particles, sy.phi_initial, **kwargs)
+    except ValueError as exc:
+        raise SceneError(f"{scene.source}: [system]/[preparation]: the engine rejected the scene: {exc}") from exc
+
+
+def _tap_kwargs(scene: Scene) -> dict:
+    t = scene.tapping
+    return dict(interval=t.interval, layer_height=t.bottom_layer_height,
+                stop_when_settled=t.stop_when_settled, settle_kinetic_energy=t.settle_kinetic_energy)
+
+
+def run_unit(scene_text: str, amplitude: float, replica: int, seed: int,
+             snapshot_every: int = 0) -> dict[str, Any]:
+    """One replica at one amplitude: prepared bed -> all taps.
+
+    Returns ``volumes, bulk_volumes, kinetic_energy`` (float64 [taps+1]),
+    ``events`` (int64 [taps+1]), ``wall_seconds`` and, when ``snapshot_every``
+    > 0, ``frames``: a list of ``(tap, positions, velocities, box)`` at taps
+    0, K, 2K, ... and the last tap.
+    """
+    from edmd.protocol import run_taps
+
+    t0 = time.perf_counter()
+    scene = Scene.loads(scene_text, source="<work unit scene>")
+    sim = prepare_scene_bed(scene, seed)
+    taps = scene.tapping.taps
+    kw = _tap_kwargs(scene)
+    out: dict[str, Any] = {}
+    if snapshot_every > 0:
+        frames = [(0, np.array(sim.positions), np.array(sim.velocities), tuple(sim.box))]
+        parts: dict[str, list] = {k: [] for k in PER_TAP}
+        done = 0
+        while done < taps:
+            n = min(snapshot_every, taps - done)
+            s = run_taps(sim, float(amplitude), taps=n, **kw)
+            for k in PER_TAP:
+                a = np.asarray(getattr(s, k))
+                parts[k].append(a if done == 0 else a[1:])  # a chunk's index 0 repeats the previous end
+            done += n
+            frames.append((done, np.array(sim.positions), np.array(sim.velocities), tuple(sim.box)))
+        for k in PER_TAP:
+            out[k] = np.concatenate(parts[k])
+        out["frames"] = frames
+    else:
+        s = run_taps(sim, float(amplitude), taps=taps, **kw)
+        for k in PER_TAP:
+            out[k] = np.array(getattr(s, k))
+    out["volumes"] = out["volumes"].astype(np.float64, copy=False)
+    out["events"] = out["events"].astype(np.int64, copy=False)
+    out["wall_seconds"] = time.perf_counter() - t0
+    return out
+
+
+# =========================================================================== the store
+def _checkpoint_fields(scene: Scene) -> dict | None:
+    """Names, shapes ("N" = particles) and dtypes of the engine state, for trajectory checkpoints.
+
+    Probed from a bed prepared with no equilibration (shapes do not depend on
+    it), plus ``box`` (3,) that :meth:`Simulation.from_state` needs.
+    """
+    if scene.trajectory is None:
+        return None
+    sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, scene.trajectory.replica),
+                            equilibration_collisions_per_particle=0, settle_time=1e-3)
+    return state_fields(checkpoint_state(sim), scene.system.n_particles)
+
+
+def checkpoint_state(sim) -> dict[str, np.ndarray]:
+    """``sim.state()`` plus the box, as numpy arrays: what a trajectory checkpoint stores."""
+    state = {k: np.asarray(v) for k, v in sim.state().items()}
+    box = [np.nan if x is None else float(x) for x in sim.box]
+    state["box"] = np.asarray((box + [np.nan] * 3)[:3], dtype=np.float64)
+    return state
+
+
+def state_fields(state: dict[str, np.ndarray], n: int) -> dict[str, tuple[tuple, str]]:
+    out = {}
+    for k, a in state.items():
+        shape = tuple("N" if (i == 0 and s == n) else int(s) for i, s in enumerate(a.shape))
+        out[k] = (shape, str(a.dtype))
+    return out
+
+
+def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False, force: bool = False,
+               layout: str = "ensemble", metadata: dict | None = None, log: Callable = print):
+    """Open the results file of ``scene`` for writing.
+
+    * exists, ``resume``: reopened; a :class:`StoreError` if its scene differs.
+    * exists, ``force``: replaced (atomically, once the new file is complete).
+    * exists, neither: :class:`OutputExistsError`, the file untouched.
+    * missing: created (``resume`` on a missing file starts the run).
+
+    ``layout="ensemble"`` preallocates every amplitude's ensemble and, if the
+    scene has a ``[trajectory]`` table, its trajectories; ``"trajectory"``
+    preallocates only the trajectories (a 1x1 placeholder ensemble), for a
+    trajectory-only file.
+    """
+    from analysis.store import ResultsStore
+
+    output = Path(output)
+    text = scene.to_toml()
+    if resume and force:
+        raise EnsembleError("--resume and --force exclude each other")
+    if output.exists():
+        if resume:
+            _check_same_scene(output, text)  # read-only first: a mismatch leaves the file untouched
+            return ResultsStore.open_for_resume(output, scene_text=text), True
+        if not force:
+            raise OutputExistsError(
+                f"{output} already exists; pass --resume to continue it or --force to replace it")
+    elif resume:
+        log(f"tapsuite: {output} does not exist yet; starting a new run")
+    if output.is_dir():
+        raise EnsembleError(f"{output} is a directory")
+    trajectories = {a: scene.trajectory.taps for a in scene.trajectory_amplitudes()} or None
+    meta = {"created_by": "tapsuite", "engine": ENGINE, "layout": layout,
+            "replica_seed_rule": "SeedSequence(seed, spawn_key=(replica,)).generate_state(1, uint64)[0]",
+            "trajectory_replica": scene.trajectory.replica if scene.trajectory else None}
+    meta.update(metadata or {})
+    if layout == "ensemble":
+        amps, reps, taps, seeds = list(scene.tapping.amplitudes), scene.ensemble.replicas, scene.tapping.taps, scene.replica_seeds()
+    elif layout == "trajectory":
+        if not trajectories:
+            raise EnsembleError(f"{scene.source}: the scene has no [trajectory] table")
+        amps, reps, taps = list(trajectories), 1, 0
+        seeds = np.array([replica_seed(scene.ensemble.seed, scene.trajectory.replica)], dtype=np.uint64)
+    else:
+        raise ValueError(f"layout must be 'ensemble' or 'trajectory', got {layout!r}")
+    store = ResultsStore.create(
+        output, scene_text=text, engine=ENGINE, engine_version=engine_version(),
+        amplitudes=amps, replicas=reps, taps=taps, seeds=seeds,
+        n_particles=scene.system.n_particles, box_lengths=scene.box_lengths,
+        trajectories=trajectories, force=force, metadata=meta,
+        checkpoint_fields=_checkpoint_fields(scene) if trajectories else None,
+    )
+    return store, False
+
+
+def _check_same_scene(output: Path, text: str) -> None:
+    from analysis.store import StoreError, open_results
+
+    stored = open_results(output).scene_text
+    if stored != text:
+        a, b = stored.splitlines(), text.splitlines()
+        diff = next((f"line {i + 1}: stored {x!r}, given {y!r}" for i, (x, y) in
+                     enumerate(zip(a + ["<end>"] * len(b), b + ["<end>"] * len(a))) if x != y), "")
+        raise StoreError(f"cannot resume {output}: it holds a different scene ({diff}); "
+                         "use the same scene and overrides, or --force to replace it")
+
+
+def snapshot_dir_for(output: str | os.PathLike) -> Path:
+    """Snapshots of ``run.h5`` go to ``run.snapshots/`` beside it."""
+    p = Path(output)
+    return p.with_name(p.stem + ".snapshots")
+
+
+# =========================================================================== the runner
+def _progress_bar(total: int, initial: int, quiet: bool, desc: str, unit: str):
+    from tqdm.auto import tqdm
+
+    disable = quiet or not sys.stderr.isatty()
+    return tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=disable,
+                dynamic_ncols=True, smoothing=0.05)
+
+
+def _units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[tuple[float, int], tuple]]:
+    """Missing units, replica-major, so an interrupted run has every amplitude equally far."""
+    text = scene.to_toml()
+    snap = scene.snapshots
+    snap_amps = set(scene.snapshot_amplitudes())
+    for r in range(scene.ensemble.replicas):
+        seed = replica_seed(scene.ensemble.seed, r)
+        for a in scene.tapping.amplitudes:
+            if completed[a][r]:
+                continue
+            every = snap.every if (snap is not None and r in snap.replicas and a in snap_amps) else 0
+            yield (a, r), (text, a, r, seed, every)
+
+
+def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resume: bool = False,
+                 force: bool = False, quiet: bool = False, log: Callable = print,
+                 resume_hint: str | None = None, stop_after: int | None = None) -> RunSummary:
+    """Run every missing unit of ``scene`` into ``output``; see the module docstring.
+
+    ``executor`` defaults to a serial one. ``stop_after`` (tests, benchmarks)
+    ends the run after that many newly written units, as an interruption would.
+    Raises :class:`Interrupted` on Ctrl-C after closing the file cleanly.
+    """
+    from edmd.executors import SerialExecutor
+    from edmd.snapshots import bed_box, snapshot_path, write_dump
+
+    executor = executor or SerialExecutor()
+    store, resumed = open_store(scene, output, resume=resume, force=force, log=log)
+    try:
+        if resumed and (store.replicas != scene.ensemble.replicas or store.taps != scene.tapping.taps):
+            raise EnsembleError(f"{output} holds no ensemble for this scene (a trajectory-only file?)")
+        completed = {a: store.completed(a) for a in scene.tapping.amplitudes}
+        total = scene.ensemble.replicas * len(scene.tapping.amplitudes)
+        before = int(sum(int(c.sum()) for c in completed.values()))
+        snapdir = snapshot_dir_for(output) if scene.snapshots is not None else None
+        if snapdir is not None:
+            snapdir.mkdir(parents=True, exist_ok=True)
+        summary = RunSummary(output=str(output), units_total=total, units_done_before=before, units_run=0,
+                             wall_seconds=0.0, events=0, taps=0, executor=executor.description)
+        if before == total:
+            log(f"tapsuite: {output}: all {total} units already complete")
+            return summary
+        log(f"tapsuite: {total - before} of {total} units to run "
+            f"({len(scene.tapping.amplitudes)} amplitudes x {scene.ensemble.replicas} replicas, "
+            f"{scene.tapping.taps} taps, N = {scene.system.n_particles}) on {executor.description}")
+        bar = _progress_bar(total, before, quiet, "replicas", "unit")
+        t0 = time.perf_counter()
+        try:
+            for (a, r), res in executor.imap_unordered(run_unit, _units(scene, completed)):
+                frames = res.pop("frames", None)
+                if frames:
+                    path = snapshot_path(snapdir, a, r)
+                    write_dump(path, [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
+                    summary.snapshot_files.append(path)
+                store.write_replica(a, r, **{k: res[k] for k in PER_TAP})
+                summary.units_run += 1
+                summary.events += int(np.sum(res["events"][1:]))
+                summary.taps += scene.tapping.taps
+                summary.wall_seconds = time.perf_counter() - t0
+                bar.update(1)
+                bar.set_postfix_str(f"{summary.events_per_second:.3g} events/s", refresh=False)
+                if stop_after is not None and summary.units_run >= stop_after:
+                    break
+        except KeyboardInterrupt:
+            bar.close()
+            executor.close(cancel=True)
+            done = before + summary.units_run
+            hint = resume_hint or "rerun with resume=True"
+            raise Interrupted(f"interrupted: {done} of {total} units are safely in {output}; "
+                              f"to finish: {hint}", done, total) from None
+        except Exception as exc:
+            bar.close()
+            executor.close(cancel=True)
+            if isinstance(exc, SceneError):  # the engine rejected the scene: name the real file
+                raise SceneError(str(exc).replace("<work unit scene>", str(scene.source))) from None
+            if isinstance(exc, EnsembleError):
+                raise
+            raise EnsembleError(f"a work unit failed ({type(exc).__name__}: {exc}); "
+                                f"{before + summary.units_run} of {total} units are in {output}") from exc
+        bar.close()
+        summary.wall_seconds = time.perf_counter() - t0
+        return summary
+    finally:
+        store.close()

@@ -1,0 +1,173 @@
+"""Executors for ensemble work units: serial, a local process pool, or a Dask cluster.
+
+Every executor has one method that matters::
+
+    for key, result in executor.imap_unordered(fn, tasks):   # tasks: iterable of (key, args)
+        ...
+
+``fn`` must be a top-level (picklable) function of plain data; results come
+back as they complete, in any order. At most ``window`` tasks are in flight,
+so a 300000-unit run neither floods the scheduler nor loses more than the
+in-flight units on interruption. Because every unit is a pure function of its
+arguments, which executor runs it and in what order cannot change a single
+bit of the results.
+
+Dask is imported only by :class:`DaskExecutor`, so the local pool needs no
+``distributed`` at import time. ``DaskExecutor("tcp://host:8786")`` connects to
+any Dask scheduler: ``distributed.LocalCluster``, dask-jobqueue's SLURMCluster,
+dask-kubernetes ... the code path is the same.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures as cf
+import multiprocessing
+import os
+from typing import Any, Callable, Iterable, Iterator
+
+__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor", "default_workers"]
+
+Task = tuple[Any, tuple]
+
+
+def default_workers() -> int:
+    """Usable CPU count (affinity-aware)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class SerialExecutor:
+    """Runs each unit in this process, lazily, one at a time (tests, debugging, profiling)."""
+
+    workers = 1
+    description = "serial (in-process)"
+
+    def imap_unordered(self, fn: Callable, tasks: Iterable[Task]) -> Iterator[tuple[Any, Any]]:
+        for key, args in tasks:
+            yield key, fn(*args)
+
+    def close(self, cancel: bool = False) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close(cancel=exc[0] is not None)
+
+
+class PoolExecutor(SerialExecutor):
+    """A local ``ProcessPoolExecutor`` with ``workers`` processes (spawn start method:
+    no inherited HDF5 handles or threads in the children)."""
+
+    def __init__(self, workers: int | None = None, *, window: int | None = None):
+        self.workers = int(workers or default_workers())
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.window = int(window or 2 * self.workers)
+        self.description = f"local process pool, {self.workers} worker{'s' if self.workers != 1 else ''}"
+        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def imap_unordered(self, fn, tasks):
+        it = iter(tasks)
+        pending: dict[cf.Future, Any] = {}
+
+        def fill():
+            while len(pending) < self.window:
+                try:
+                    key, args = next(it)
+                except StopIteration:
+                    return
+                pending[self._pool.submit(fn, *args)] = key
+
+        fill()
+        while pending:
+            done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                key = pending.pop(fut)
+                yield key, fut.result()  # re-raises the unit's exception here
+            fill()
+
+    def close(self, cancel: bool = False) -> None:
+        if self._pool is not None:
+            procs = list((getattr(self._pool, "_processes", None) or {}).values())
+            self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
+            if cancel:  # do not leave spawned children computing units nobody will write
+                for p in procs:
+                    if p.is_alive():
+                        p.terminate()
+                for p in procs:
+                    p.join(timeout=5)
+            self._pool = None
+
+
+class DaskExecutor(SerialExecutor):
+    """Work units on a Dask distributed cluster: ``Client(address).submit`` + ``as_completed``."""
+
+    def __init__(self, address: str, *, window: int | None = None, timeout: float = 30.0):
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - dask is a dependency
+            raise RuntimeError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from exc
+        try:
+            self._client = Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise RuntimeError(f"cannot connect to the Dask scheduler at {address}: {exc}") from exc
+        nthreads = self._client.nthreads()
+        self.workers = max(1, sum(nthreads.values()))
+        self.window = int(window or 2 * self.workers)
+        self.address = address
+        self.description = f"Dask scheduler {address}, {len(nthreads)} workers / {self.workers} threads"
+        self._live: dict[str, Any] = {}
+
+    def imap_unordered(self, fn, tasks):
+        from distributed import as_completed
+
+        it = iter(tasks)
+        keys: dict[str, Any] = {}
+        ac = as_completed(with_results=False)
+
+        def submit_one() -> bool:
+            try:
+                key, args = next(it)
+            except StopIteration:
+                return False
+            fut = self._client.submit(fn, *args, pure=False)
+            keys[fut.key] = key
+            self._live[fut.key] = fut
+            ac.add(fut)
+            return True
+
+        for _ in range(self.window):
+            if not submit_one():
+                break
+        for fut in ac:
+            key = keys.pop(fut.key)
+            self._live.pop(fut.key, None)
+            result = fut.result()  # re-raises the unit's exception here
+            fut.release()
+            submit_one()
+            yield key, result
+
+    def close(self, cancel: bool = False) -> None:
+        if self._client is not None:
+            if cancel:
+                try:
+                    if self._live:
+                        self._client.cancel(list(self._live.values()))
+                except Exception:  # noqa: BLE001 - best effort on the way out
+                    pass
+            self._client.close()
+            self._client = None
+
+
+def make_executor(*, workers: int | None = None, scheduler: str | None = None, serial: bool = False):
+    """The executor the CLI flags ask for: ``--scheduler`` > ``--workers`` (pool; 0 = serial)."""
+    if scheduler:
+        return DaskExecutor(scheduler)
+    if serial or workers == 0:
+        return SerialExecutor()
+    return PoolExecutor(workers)
