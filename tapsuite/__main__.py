@@ -1,0 +1,7 @@
+"""``python -m tapsuite`` = the ``tapsuite`` command."""
+
+import sys
+
+from tapsuite.cli import main
+
+sys.exit(main())

@@ -1,0 +1,207 @@
+"""The ``tapsuite`` command line: the composition root (DESIGN.md).
+
+::
+
+    tapsuite run edmd SCENE -o OUT.h5 [--workers N | --scheduler ADDR] [--resume | --force]
+                                      [--replicas R] [--taps T] [--amplitudes A1,A2,...] [--quiet]
+    tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
+    tapsuite demo [-o DIR] [--workers N] [--force] [--quiet]
+    tapsuite analyze RESULTS.h5 -o DIR
+    tapsuite scene SCENE            # validate and print the effective (canonical) scene
+
+Exit status: 0 done, 2 bad input (scene, overrides, output that exists, resume
+against another scene), 1 a failure while running, 130 interrupted (Ctrl-C;
+everything finished is on disk and the message says how to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from typing import Sequence
+
+EXIT_OK, EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _amplitude_list(text: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--amplitudes must be comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise argparse.ArgumentTypeError("--amplitudes must list at least one amplitude")
+    return vals
+
+
+def _parser() -> argparse.ArgumentParser:
+    from tapsuite import __version__
+
+    p = argparse.ArgumentParser(prog="tapsuite", description="Statistics of tapped granular packings "
+                                "(Paillusson & Frenkel, 'Probing ergodicity in granular matter').")
+    p.add_argument("--version", action="version", version=f"tapsuite {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def common(q, *, ensemble_overrides=True):
+        q.add_argument("engine", choices=("edmd", "lammps"), help="simulation engine")
+        q.add_argument("scene", help="scene file (TOML)")
+        q.add_argument("-o", "--output", required=True, help="results file (HDF5)")
+        g = q.add_mutually_exclusive_group()
+        g.add_argument("--resume", action="store_true", help="continue an existing results file")
+        g.add_argument("--force", action="store_true", help="replace an existing results file")
+        if ensemble_overrides:
+            q.add_argument("--replicas", type=int, help="override [ensemble] replicas")
+            q.add_argument("--taps", type=int, help="override [tapping] taps")
+            q.add_argument("--amplitudes", type=_amplitude_list, help="override [tapping] amplitudes: A1,A2,...")
+        q.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
+
+    r = sub.add_parser("run", help="run an ensemble: every replica at every amplitude")
+    common(r)
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: all CPUs; 0 = in this process)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+
+    t = sub.add_parser("trajectory", help="run the long single trajectory at one amplitude")
+    common(t)
+    t.add_argument("--amplitude", type=float, required=True, help="tapping amplitude A")
+    t.add_argument("--trajectory-taps", type=int, help="override [trajectory] taps")
+
+    d = sub.add_parser("demo", help="run scenes/demo.toml end to end into a folder")
+    d.add_argument("-o", "--output", default="demo_output", help="output folder (default ./demo_output)")
+    d.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
+    d.add_argument("--scene", default=None, help="scene to run instead of scenes/demo.toml")
+    d.add_argument("--force", action="store_true", help="start again instead of resuming a previous demo")
+    d.add_argument("-q", "--quiet", action="store_true")
+
+    a = sub.add_parser("analyze", help="write the analysis report of a results file")
+    a.add_argument("results", help="results file (HDF5)")
+    a.add_argument("-o", "--output", required=True, help="report folder")
+
+    s = sub.add_parser("scene", help="validate a scene and print its effective canonical TOML")
+    s.add_argument("scene")
+    s.add_argument("--replicas", type=int)
+    s.add_argument("--taps", type=int)
+    s.add_argument("--amplitudes", type=_amplitude_list)
+    return p
+
+
+def _load_scene(args, *, trajectory_taps=None):
+    from edmd.scene import Scene
+
+    scene = Scene.load(args.scene)
+    over = dict(replicas=getattr(args, "replicas", None), taps=getattr(args, "taps", None),
+                amplitudes=getattr(args, "amplitudes", None), trajectory_taps=trajectory_taps)
+    if any(v is not None for v in over.values()):
+        scene = scene.with_overrides(**over)
+    return scene
+
+
+def _resume_hint(argv: Sequence[str]) -> str:
+    rest = [a for a in argv if a not in ("--force", "--resume")]
+    return "tapsuite " + " ".join(shlex.quote(a) for a in rest) + " --resume"
+
+
+def _log(quiet: bool):
+    def log(msg: str) -> None:
+        if not quiet:
+            print(msg, file=sys.stderr, flush=True)
+    return log
+
+
+def _check_lammps(scene) -> None:
+    try:
+        from validation.lammps_scene import validate_lammps_scene
+    except ImportError as exc:
+        raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
+    validate_lammps_scene(scene)
+
+
+def _cmd_run(args, argv) -> int:
+    from edmd.ensemble import run_ensemble
+    from edmd.executors import make_executor
+
+    scene = _load_scene(args)
+    log = _log(args.quiet)
+    if args.engine == "lammps":
+        _check_lammps(scene)
+        from validation import lammps_engine  # noqa: F401 - provided by validation/
+
+        if not hasattr(lammps_engine, "run_ensemble"):
+            raise RuntimeError("validation.lammps_engine has no run_ensemble yet")
+        summary = lammps_engine.run_ensemble(scene, args.output, resume=args.resume, force=args.force,
+                                             quiet=args.quiet)
+    else:
+        if args.workers is not None and args.workers < 0:
+            raise ValueError(f"--workers must be >= 0, got {args.workers}")
+        with make_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+            summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
+                                   quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+    log(f"tapsuite: wrote {summary.output}: {summary.units_run} units in {summary.wall_seconds:.1f} s "
+        f"({summary.taps_per_second:.3g} taps/s, {summary.events_per_second:.3g} events/s)")
+    return EXIT_OK
+
+
+def _cmd_trajectory(args, argv) -> int:
+    from edmd.trajectory import run_trajectory
+
+    scene = _load_scene(args, trajectory_taps=args.trajectory_taps)
+    log = _log(args.quiet)
+    if args.engine != "edmd":
+        raise RuntimeError("the long trajectory runs on the edmd engine only")
+    summary = run_trajectory(scene, args.output, args.amplitude, resume=args.resume, force=args.force,
+                             quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+    log(f"tapsuite: wrote {summary.output}: {summary.taps} taps in {summary.wall_seconds:.1f} s "
+        f"({summary.taps_per_second:.3g} taps/s)")
+    return EXIT_OK
+
+
+def _cmd_demo(args, argv) -> int:
+    from tapsuite.demo import run_demo
+
+    run_demo(args.output, workers=args.workers, scene_path=args.scene, force=args.force, quiet=args.quiet)
+    return EXIT_OK
+
+
+def _cmd_analyze(args, argv) -> int:
+    try:
+        from analysis.report import write_report
+    except ImportError as exc:
+        raise RuntimeError(f"analysis.report is not available in this build ({exc})") from None
+    out = write_report(args.results, args.output)
+    print(f"tapsuite: report written to {out or args.output}")
+    return EXIT_OK
+
+
+def _cmd_scene(args, argv) -> int:
+    sys.stdout.write(_load_scene(args).to_toml())
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(argv)
+    from analysis.store import StoreError
+    from edmd.ensemble import EnsembleError, Interrupted, OutputExistsError
+    from edmd.scene import SceneError
+
+    handler = {"run": _cmd_run, "trajectory": _cmd_trajectory, "demo": _cmd_demo,
+               "analyze": _cmd_analyze, "scene": _cmd_scene}[args.command]
+    try:
+        return handler(args, argv)
+    except Interrupted as exc:
+        print(f"tapsuite: {exc}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        print("tapsuite: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (SceneError, StoreError, OutputExistsError, ValueError) as exc:
+        print(f"tapsuite: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except (EnsembleError, RuntimeError) as exc:
+        print(f"tapsuite: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""``tapsuite demo``: the README's main job, ``scenes/demo.toml`` end to end.
+
+1. the ensemble (every replica at every amplitude) -> ``DIR/results.h5``
+2. the long-trajectory stage, shortened, at each of the scene's trajectory
+   amplitudes -> the same file's ``/trajectory`` groups
+3. snapshots of the chosen replicas -> ``DIR/results.snapshots/*.dump``
+   (LAMMPS dump text: open them in OVITO or MDAnalysis)
+4. the analysis report (``analysis.report.write_report``) -> ``DIR/report/``,
+   when the analysis package provides it
+
+Rerunning the demo continues a previous, interrupted one (``--force`` starts
+again). It grows as the LAMMPS cross-check lands.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["run_demo", "find_scene"]
+
+
+def find_scene(name: str = "demo.toml") -> Path:
+    """A shipped scene: ``scenes/NAME`` of the source tree this package lives in."""
+    here = Path(__file__).resolve().parent
+    for base in (here.parent / "scenes", here / "scenes", Path.cwd() / "scenes"):
+        if (base / name).is_file():
+            return base / name
+    raise FileNotFoundError(f"shipped scene {name} not found (looked in {here.parent / 'scenes'})")
+
+
+def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = None,
+             scene_path: str | Path | None = None, force: bool = False, quiet: bool = False) -> dict:
+    from edmd.ensemble import run_ensemble, snapshot_dir_for
+    from edmd.executors import make_executor
+    from edmd.scene import Scene
+    from edmd.trajectory import run_trajectory
+
+    def log(msg: str) -> None:
+        if not quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    t0 = time.perf_counter()
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scene = Scene.load(scene_path or find_scene("demo.toml"))
+    results = out / "results.h5"
+    log(f"tapsuite demo: scene {scene.source} -> {out}/")
+
+    with make_executor(workers=workers) as ex:
+        ens = run_ensemble(scene, results, executor=ex, resume=not force, force=force, quiet=quiet, log=log,
+                           resume_hint=f"tapsuite demo -o {out}")
+    outputs = {"results": str(results)}
+    for a in scene.trajectory_amplitudes():
+        run_trajectory(scene, results, a, resume=True, quiet=quiet, log=log,
+                       resume_hint=f"tapsuite demo -o {out}")
+    if scene.snapshots is not None:
+        outputs["snapshots"] = str(snapshot_dir_for(results))
+
+    try:
+        from analysis.report import write_report
+    except ImportError:
+        log("tapsuite demo: analysis.report is not available yet; skipping the report")
+    else:
+        report_dir = out / "report"
+        log(f"tapsuite demo: writing the analysis report to {report_dir}/")
+        write_report(results, report_dir)
+        outputs["report"] = str(report_dir)
+
+    wall = time.perf_counter() - t0
+    lines = [f"tapsuite demo finished in {wall:.0f} s ({ens.executor}). Outputs:"]
+    lines += [f"  {k:<10} {v}" for k, v in outputs.items()]
+    (out / "OUTPUTS.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines), flush=True)
+    outputs["wall_seconds"] = wall
+    return outputs
