@@ -12,7 +12,7 @@ Formats (see ``docs/analysis.md``):
   incomplete replicas); optional ``bulk_volumes`` (same shape),
   ``trajectory_amplitudes`` [n_T] with ``trajectory_volumes`` [n_T, L] (trailing
   NaN = shorter trajectory) and optional ``trajectory_bulk_volumes``,
-  ``n_particles`` (scalar), ``box_lengths`` [2].
+  ``trajectory_burn_in`` (scalar), ``n_particles`` (scalar), ``box_lengths`` [2].
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ class VolumeData:
     engine: str | None = None
     engine_version: str | None = None
     scene_text: str | None = None
+    trajectory_burn_in: int | None = None   # from the scene's [trajectory] burn_in, or the NPZ key
 
     def packing_fraction(self, volumes):
         if not self.n_particles:
@@ -79,6 +80,8 @@ class VolumeData:
             out["n_particles"] = np.int64(self.n_particles)
         if self.box_lengths:
             out["box_lengths"] = np.asarray(self.box_lengths, dtype=np.float64)
+        if self.trajectory_burn_in is not None:
+            out["trajectory_burn_in"] = np.int64(self.trajectory_burn_in)
         np.savez(path, **out)
 
 
@@ -132,7 +135,21 @@ def _load_store(p: Path, measure: str) -> VolumeData:
             trajs[a] = t
     return VolumeData(source=str(p), measure=measure, amplitudes=list(r.amplitudes), ensembles=ens,
                       trajectories=trajs, n_particles=r.n_particles, box_lengths=r.box_lengths,
-                      engine=r.engine, engine_version=r.engine_version, scene_text=r.scene_text)
+                      engine=r.engine, engine_version=r.engine_version, scene_text=r.scene_text,
+                      trajectory_burn_in=_scene_burn_in(r.scene_text))
+
+
+def _scene_burn_in(text: str) -> int | None:
+    """``[trajectory] burn_in`` of a TOML scene text, if it has one (else None)."""
+    try:
+        try:
+            import tomllib
+        except ImportError:  # Python 3.10
+            import tomli as tomllib
+        value = tomllib.loads(text).get("trajectory", {}).get("burn_in")
+    except Exception:  # noqa: BLE001 - not TOML, or no TOML parser: no burn-in information
+        return None
+    return int(value) if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
 
 def _load_npz(p: Path, measure: str) -> VolumeData:
@@ -170,8 +187,9 @@ def _load_npz(p: Path, measure: str) -> VolumeData:
                 trajs[float(a)] = row[:L].copy()
         n = int(z["n_particles"]) if "n_particles" in keys else None
         box = tuple(float(x) for x in z["box_lengths"]) if "box_lengths" in keys else None
+        burn = int(z["trajectory_burn_in"]) if "trajectory_burn_in" in keys else None
     return VolumeData(source=str(p), measure=measure, amplitudes=sorted(ens), ensembles=ens,
-                      trajectories=trajs, n_particles=n, box_lengths=box)
+                      trajectories=trajs, n_particles=n, box_lengths=box, trajectory_burn_in=burn)
 
 
 def _read_csv_columns(p: Path, required: tuple, value: str) -> dict[str, np.ndarray]:

@@ -7,9 +7,11 @@ Pipeline per run:
 2. per amplitude, :class:`analysis.convergence.Convergence` -> I(A), invariant
    histogram (last tap), <V>, <phi>;
 3. per amplitude with a long trajectory, :class:`analysis.ergodicity.Ergodicity`
-   against that amplitude's invariant histogram; burn-in defaults to I(A) + 1
-   when the ensemble converged (the trajectory starts from a prepared bed, like
-   the ensemble), else min(200, L // 10);
+   against that amplitude's invariant histogram; burn-in: the ``burn_in``
+   argument, else the scene's ``[trajectory] burn_in`` (store) or the NPZ's
+   ``trajectory_burn_in``, else I(A) + 1 when the ensemble converged (the
+   trajectory starts from a prepared bed, like the ensemble), else
+   min(200, L // 10);
 4. Edwards' test for each pair (default: neighbouring amplitudes);
 5. figures 1-5 (PNG + SVG), then the three report files.
 """
@@ -80,6 +82,10 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
     notes = []
     conv = {}
     for a in data.amplitudes:
+        e = np.asarray(data.ensembles[a], dtype=np.float64)
+        if e.ndim == 2 and e.size and np.isnan(e).all():
+            notes.append(f"A={a:g}: no completed replica (all {e.shape[0]} rows incomplete): skipped")
+            continue
         c = Convergence(data.ensembles[a], K=K, alpha=alpha, c_method=c_method,
                         n_particles=data.n_particles, amplitude=a).run().results
         conv[a] = c
@@ -88,6 +94,9 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         if not c.converged:
             notes.append(f"A={a:g}: {c.reason}; its invariant histogram is the last tap "
                          f"(not converged, interpret with care)")
+    if not conv:
+        raise DataError(f"{data.source}: no amplitude has a completed replica; nothing to analyse "
+                        f"(amplitudes {data.amplitudes})")
     erg = {}
     erg_settings = {}
     for a, traj in sorted(data.trajectories.items()):
@@ -96,6 +105,8 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
             continue
         if burn_in is not None:
             b = int(burn_in)
+        elif data.trajectory_burn_in is not None:
+            b = int(data.trajectory_burn_in)
         elif conv[a].converged:
             b = conv[a].I + 1
         else:
@@ -128,7 +139,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         "engine_version": data.engine_version, "n_particles": data.n_particles,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "settings": {"K": K, "alpha": alpha, "c_method": c_method, "bins": bins, "min_count": min_count},
-        "amplitudes": list(data.amplitudes),
+        "amplitudes": sorted(conv),
         "convergence": {_key(a): c.summary() for a, c in conv.items()},
         "ergodicity": {_key(a): {**r.summary(), "burn_in": erg_settings[a]} for a, r in erg.items()},
         "edwards": [r.summary() for r in edw],
@@ -142,7 +153,7 @@ def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None)
     from analysis import figures as F
 
     made = {}
-    amps = data.amplitudes
+    amps = sorted(objs["conv"])
     a1 = fig1_amplitude if fig1_amplitude is not None else amps[len(amps) // 2]
     if a1 not in data.ensembles:
         raise DataError(f"fig1 amplitude {a1} not in the data (has {amps})")

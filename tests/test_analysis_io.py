@@ -93,3 +93,13 @@ def test_bad_inputs_are_named(tmp_path):
         load_volumes(tmp_path / "z.bin")
     with pytest.raises(DataError, match="measure"):
         load_volumes(tmp_path / "z.bin", measure="mass")
+
+
+def test_scene_burn_in_is_read_from_the_store(tmp_path):
+    p = tmp_path / "b.h5"
+    ResultsStore.create(p, scene_text="[trajectory]\ntaps = 10\nburn_in = 7\n", engine="e", engine_version="1",
+                        amplitudes=[1.0], replicas=1, taps=1, seeds=np.zeros(1, np.uint64), n_particles=1,
+                        box_lengths=(1.0, 1.0)).close()
+    assert load_volumes(p).trajectory_burn_in == 7
+    _store(tmp_path / "r.h5")  # scene text "x = 1": no [trajectory] table
+    assert load_volumes(tmp_path / "r.h5").trajectory_burn_in is None

@@ -135,3 +135,17 @@ def test_report_renders_in_headless_chromium(report, tmp_path):
     # rendered, not blank: a white page has no spread; text and figures give plenty
     assert img[..., :3].std() > 0.05
     shutil.copy(shot, out / "screenshot.png")  # kept beside the report for a human look
+
+
+def test_amplitudes_without_completed_replicas_are_skipped_with_a_note(tmp_path):
+    rng = np.random.default_rng(1)
+    d = VolumeData(source="partial", measure="volume", amplitudes=[1.0, 2.0],
+                   ensembles={1.0: 50 + _ar(rng, (300, 30), 0.5), 2.0: np.full((4, 30), np.nan)},
+                   trajectories={1.0: 50 + _ar(rng, (3000,), 0.5)}, trajectory_burn_in=13)
+    s = write_report(d, tmp_path / "out", K=5)
+    assert list(s["convergence"]) == ["1.0"] and any("no completed replica" in n for n in s["notes"])
+    assert s["ergodicity"]["1.0"]["burn_in"] == 13  # the scene's burn-in wins over I(A) + 1
+    from analysis.io import DataError
+    with pytest.raises(DataError, match="no amplitude has a completed replica"):
+        write_report(VolumeData(source="empty", measure="volume", amplitudes=[1.0],
+                                ensembles={1.0: np.full((2, 3), np.nan)}), tmp_path / "o2")
