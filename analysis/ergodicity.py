@@ -117,6 +117,8 @@ class ErgodicityResults:
     gap: float
     verdict: str
     criterion: str
+    alpha: float = 0.01
+    c_method: str = "paper"
 
     def summary(self) -> dict:
         return {
@@ -200,7 +202,7 @@ class Ergodicity:
             acf=rho, tau_int=tau, window=M, stride=stride, burn_in=self.burn_in,
             n_trajectory=x.size, n_uncorrelated=sub.size, n_ensemble=ens.size, n=lad, D=D,
             eps_star=eps, slope_upper=slope, saturated=saturated, saturation_value=d_sat,
-            gap=float(gap), verdict=verdict, criterion=criterion,
+            gap=float(gap), verdict=verdict, criterion=criterion, alpha=self.alpha, c_method=self.c_method,
         )
         return self
 

@@ -128,18 +128,20 @@ def plot_ergodicity(erg_by_amplitude, *, ax=None):
     """Fig. 4: D^A(n) vs n for each amplitude with eps*(n) (black line)."""
     ax = _ax(ax)
     cmap = colormaps["tab10"]
-    ns_all, eps_all = [], []
-    for c, a in enumerate(sorted(erg_by_amplitude, key=lambda x: (x is None, x))):
+    keys = sorted(erg_by_amplitude, key=lambda x: (x is None, x))
+    same_ens = len({erg_by_amplitude[a].n_ensemble for a in keys}) <= 1
+    for c, a in enumerate(keys):
         r = erg_by_amplitude[a]
         lab = (f"A = {a:g}" if a is not None else "trajectory") + f": {r.verdict}"
         ax.plot(r.n, r.D, "o-", ms=3, color=cmap(c % 10), label=lab)
-        ns_all.append(r.n)
-        eps_all.append(r.eps_star)
-    if ns_all:
-        n = np.concatenate(ns_all)
-        e = np.concatenate(eps_all)
-        o = np.argsort(n)
-        ax.plot(n[o], e[o], "-", color="k", lw=1.5, label=r"$\epsilon^*(n)$")
+        if not same_ens:  # eps*(n, n_ens) differs between amplitudes: one curve each
+            ax.plot(r.n, r.eps_star, "--", color=cmap(c % 10), lw=1)
+    if keys and same_ens:
+        n = np.unique(np.concatenate([erg_by_amplitude[a].n for a in keys]))
+        r0 = erg_by_amplitude[keys[0]]
+        from analysis.ks import eps_star
+        e = eps_star(n, r0.n_ensemble, r0.alpha, r0.c_method)
+        ax.plot(n, e, "-", color="k", lw=1.5, label=rf"$\epsilon^*(n, {r0.n_ensemble})$")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("n (uncorrelated trajectory values)")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,7 +38,9 @@ class DataError(ValueError):
 class VolumeData:
     """Volume data of a run, in memory.
 
-    ``ensembles[A]``: float64 [replicas, taps+1] (NaN rows = incomplete replicas);
+    ``ensembles[A]``: float64 [replicas, taps+1] (NaN rows = incomplete replicas); for
+    the HDF5 store a mapping that reads each amplitude from the file when accessed,
+    so that only one amplitude's array need be in memory at a time;
     ``trajectories[A]``: float64 [L]; both for the chosen ``measure``.
     """
 
@@ -127,7 +130,7 @@ def _load_store(p: Path, measure: str) -> VolumeData:
     except StoreError as exc:
         raise DataError(str(exc)) from None
     get = r.volumes if measure == "volume" else r.bulk_volumes
-    ens = {a: get(a) for a in r.amplitudes}
+    ens = _LazyEnsembles(r.amplitudes, get)
     trajs = {}
     for a in r.trajectory_amplitudes:
         t = r.trajectory(a)["volumes" if measure == "volume" else "bulk_volumes"]
@@ -137,6 +140,28 @@ def _load_store(p: Path, measure: str) -> VolumeData:
                       trajectories=trajs, n_particles=r.n_particles, box_lengths=r.box_lengths,
                       engine=r.engine, engine_version=r.engine_version, scene_text=r.scene_text,
                       trajectory_burn_in=_scene_burn_in(r.scene_text))
+
+
+class _LazyEnsembles(Mapping):
+    """Amplitude -> volumes read from the store on each access (one amplitude in memory at a time)."""
+
+    def __init__(self, amplitudes, getter):
+        self._amps = list(amplitudes)
+        self._get = getter
+
+    def __getitem__(self, a):
+        if a not in self._amps:
+            raise KeyError(a)
+        return self._get(a)
+
+    def __iter__(self):
+        return iter(self._amps)
+
+    def __len__(self):
+        return len(self._amps)
+
+    def __repr__(self):
+        return f"<ensembles read on access: amplitudes {self._amps}>"
 
 
 def _scene_burn_in(text: str) -> int | None:

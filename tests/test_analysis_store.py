@@ -118,6 +118,12 @@ def test_errors_name_the_problem(tmp_path):
         h5["x"] = 1
     with pytest.raises(StoreError, match="not a tapsuite results file"):
         open_results(other)
+    with h5py.File(other, "w") as h5:  # claims the schema but lacks the groups
+        h5.attrs["schema"] = "tapsuite-results"
+        h5.attrs["schema_version"] = 1
+        h5.create_group("ensemble")
+    with pytest.raises(StoreError, match=r"other.h5: missing required object /trajectory"):
+        open_results(other)
     (tmp_path / "junk.h5").write_text("not hdf5")
     with pytest.raises(StoreError, match="junk.h5"):
         open_results(tmp_path / "junk.h5")
