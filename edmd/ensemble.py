@@ -49,6 +49,12 @@ ENGINE = "edmd"
 PER_TAP = ("volumes", "bulk_volumes", "kinetic_energy", "events")
 
 
+def extra_fields(scene: Scene) -> tuple[str, ...]:
+    """Extra per-tap arrays stored for this scene: ``settle_times`` (the time each
+    interval lasted) when ``[tapping] stop_when_settled`` makes it vary."""
+    return ("settle_times",) if scene.tapping.stop_when_settled else ()
+
+
 class EnsembleError(RuntimeError):
     """A run could not start or a work unit failed; the message says which and why."""
 
@@ -117,7 +123,11 @@ def prepare_scene_bed(scene: Scene, seed: int, **overrides):
     try:
         return prepare_bed(sy.n_particles, sy.phi_initial, **kwargs)
     except ValueError as exc:
-        raise SceneError(f"{scene.source}: [system]/[preparation]: the engine rejected the scene: {exc}") from exc
+        msg = str(exc)
+        key = next((k for n, k in (("phi_initial", "[system] phi_initial"), ("n_particles", "[system] n_particles"),
+                                   ("method", "[preparation] method"), ("settle_time", "[preparation] settle_time"),
+                                   ("gravity", "[system] gravity")) if n in msg), "[system]/[preparation]")
+        raise SceneError(f"{scene.source}: {key}: the engine cannot prepare this scene: {msg}") from exc
 
 
 def _tap_kwargs(scene: Scene) -> dict:
@@ -142,25 +152,26 @@ def run_unit(scene_text: str, amplitude: float, replica: int, seed: int,
     sim = prepare_scene_bed(scene, seed)
     taps = scene.tapping.taps
     kw = _tap_kwargs(scene)
+    fields = PER_TAP + extra_fields(scene)
     out: dict[str, Any] = {}
     if snapshot_every > 0:
         frames = [(0, np.array(sim.positions), np.array(sim.velocities), tuple(sim.box))]
-        parts: dict[str, list] = {k: [] for k in PER_TAP}
+        parts: dict[str, list] = {k: [] for k in fields}
         done = 0
         while done < taps:
             n = min(snapshot_every, taps - done)
             s = run_taps(sim, float(amplitude), taps=n, **kw)
-            for k in PER_TAP:
+            for k in fields:
                 a = np.asarray(getattr(s, k))
                 parts[k].append(a if done == 0 else a[1:])  # a chunk's index 0 repeats the previous end
             done += n
             frames.append((done, np.array(sim.positions), np.array(sim.velocities), tuple(sim.box)))
-        for k in PER_TAP:
+        for k in fields:
             out[k] = np.concatenate(parts[k])
         out["frames"] = frames
     else:
         s = run_taps(sim, float(amplitude), taps=taps, **kw)
-        for k in PER_TAP:
+        for k in fields:
             out[k] = np.array(getattr(s, k))
     out["volumes"] = out["volumes"].astype(np.float64, copy=False)
     out["events"] = out["events"].astype(np.int64, copy=False)
@@ -169,16 +180,18 @@ def run_unit(scene_text: str, amplitude: float, replica: int, seed: int,
 
 
 # =========================================================================== the store
-def _checkpoint_fields(scene: Scene) -> dict | None:
-    """Names, shapes ("N" = particles) and dtypes of the engine state, for trajectory checkpoints.
+def preflight(scene: Scene) -> dict:
+    """Ask the engine whether it can prepare ``scene`` before any file is created.
 
-    Probed from a bed prepared with no equilibration (shapes do not depend on
-    it), plus ``box`` (3,) that :meth:`Simulation.from_state` needs.
+    Prepares replica 0's bed with no equilibration and no settling (cheap: the
+    insertion only), so an impossible ``phi_initial`` etc. is a :class:`SceneError`
+    naming the file and key while the output is still untouched. Returns the
+    checkpoint fields (names, shapes with "N", dtypes) of the engine state plus
+    ``box`` (3,), which :meth:`Simulation.from_state` needs: shapes do not
+    depend on the skipped stages.
     """
-    if scene.trajectory is None:
-        return None
-    sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, scene.trajectory.replica),
-                            equilibration_collisions_per_particle=0, settle_time=1e-3)
+    sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, 0),
+                            equilibration_collisions_per_particle=0, settle_time=0.0)
     return state_fields(checkpoint_state(sim), scene.system.n_particles)
 
 
@@ -229,6 +242,7 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
         log(f"tapsuite: {output} does not exist yet; starting a new run")
     if output.is_dir():
         raise EnsembleError(f"{output} is a directory")
+    fields = preflight(scene)
     trajectories = {a: scene.trajectory.taps for a in scene.trajectory_amplitudes()} or None
     meta = {"created_by": "tapsuite", "engine": ENGINE, "layout": layout,
             "replica_seed_rule": "SeedSequence(seed, spawn_key=(replica,)).generate_state(1, uint64)[0]",
@@ -247,8 +261,8 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
         output, scene_text=text, engine=ENGINE, engine_version=engine_version(),
         amplitudes=amps, replicas=reps, taps=taps, seeds=seeds,
         n_particles=scene.system.n_particles, box_lengths=scene.box_lengths,
-        trajectories=trajectories, force=force, metadata=meta,
-        checkpoint_fields=_checkpoint_fields(scene) if trajectories else None,
+        trajectories=trajectories, force=force, metadata=meta, extra_per_tap=extra_fields(scene),
+        checkpoint_fields=fields if trajectories else None,
     )
     return store, False
 
@@ -334,7 +348,7 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
                     path = snapshot_path(snapdir, a, r)
                     write_dump(path, [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
                     summary.snapshot_files.append(path)
-                store.write_replica(a, r, **{k: res[k] for k in PER_TAP})
+                store.write_replica(a, r, **{k: res[k] for k in PER_TAP + extra_fields(scene)})
                 summary.units_run += 1
                 summary.events += int(np.sum(res["events"][1:]))
                 summary.taps += scene.tapping.taps

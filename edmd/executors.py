@@ -128,22 +128,29 @@ class DaskExecutor(SerialExecutor):
 
         it = iter(tasks)
         keys: dict[str, Any] = {}
-        ac = as_completed(with_results=False)
+        ac = None
 
-        def submit_one() -> bool:
+        def submit_one():
             try:
                 key, args = next(it)
             except StopIteration:
-                return False
+                return None
             fut = self._client.submit(fn, *args, pure=False)
             keys[fut.key] = key
             self._live[fut.key] = fut
-            ac.add(fut)
-            return True
+            if ac is not None:
+                ac.add(fut)
+            return fut
 
+        first = []
         for _ in range(self.window):
-            if not submit_one():
+            fut = submit_one()
+            if fut is None:
                 break
+            first.append(fut)
+        if not first:
+            return
+        ac = as_completed(first, loop=self._client.loop, with_results=False)  # our client, not a default one
         for fut in ac:
             key = keys.pop(fut.key)
             self._live.pop(fut.key, None)

@@ -1,0 +1,259 @@
+"""Simulation: the Python façade over the C++ core, and its one validation gate."""
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+
+from . import _core
+from .restitution import Restitution
+
+#: Default cap on events in one advance: far above any healthy interval, low enough to stop a
+#: collapse within minutes rather than never.
+DEFAULT_EVENT_CAP = 2_000_000_000
+
+
+def as_state_array(value, name: str, n: int | None = None, cols: int | None = 3) -> np.ndarray:
+    """The one gate for arrays: float64, C-contiguous, the right shape, finite."""
+    arr = np.ascontiguousarray(value, dtype=np.float64)
+    shape = (n if n is not None else arr.shape[0] if arr.ndim else -1,) + ((cols,) if cols else ())
+    if arr.shape != shape:
+        want = "(N, 3)" if cols else "(N,)"
+        raise ValueError(f"{name} must have shape {want}" + (f" with N = {n}" if n is not None else "")
+                         + f", got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name} has a non-finite value at index {tuple(int(i) for i in bad)}")
+    return arr
+
+
+def _first_overlap(pos: np.ndarray, lengths: tuple, tol: float) -> tuple[int, int, float] | None:
+    """The first pair closer than 1 - tol under the box's periodicity, via a k-d tree."""
+    from scipy.spatial import cKDTree
+
+    if len(pos) < 2:
+        return None
+    periodic = [L for L in lengths if L is not None]
+    if len(periodic) == 3:
+        tree = cKDTree(np.mod(pos, periodic), boxsize=periodic)
+    else:  # x, y periodic only: replicate by hand through a large z box
+        span = pos[:, 2].max() - pos[:, 2].min() + 10.0
+        shifted = np.column_stack([np.mod(pos[:, 0], lengths[0]), np.mod(pos[:, 1], lengths[1]),
+                                   pos[:, 2] - pos[:, 2].min()])
+        tree = cKDTree(shifted, boxsize=[lengths[0], lengths[1], 2.0 * span])
+    pairs = tree.query_pairs(1.0 - tol, output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    i, j = sorted(pairs[0])
+    d = pos[j] - pos[i]
+    for k, L in enumerate(lengths):
+        if L is not None:
+            d[k] -= L * np.rint(d[k] / L)
+    return int(i), int(j), float(np.linalg.norm(d))
+
+
+class Simulation:
+    """Smooth dissipative hard spheres (diameter 1, mass 1) under gravity along -z.
+
+    ``box = (Lx, Ly, Lz)``; x and y are periodic. ``wall=False``: z is periodic with
+    length Lz (bulk fluid; gravity must be 0). ``wall=True``: a hard wall at z = 0 (centres
+    at z >= 1/2) and an open top; Lz is ignored (pass None).
+    """
+
+    def __init__(self, positions, velocities, box, *, wall: bool = False, gravity: float = 0.0,
+                 restitution: Restitution | None = None, time: float = 0.0,
+                 last_collision=None, event_cap: int | None = None, all_pairs: bool = False,
+                 check_overlaps: bool = True):
+        restitution = restitution if restitution is not None else Restitution.elastic()
+        if not isinstance(restitution, Restitution):
+            raise TypeError(f"restitution must be an edmd.Restitution, got {type(restitution).__name__}")
+        pos = as_state_array(positions, "positions")
+        n = pos.shape[0]
+        if n < 1:
+            raise ValueError("a simulation needs at least one sphere (N >= 1), got N = 0")
+        vel = as_state_array(velocities, "velocities", n)
+        if len(box) != 3:
+            raise ValueError(f"box must be (Lx, Ly, Lz), got {box!r}")
+        lx, ly, lz = box
+        lz = None if wall else lz
+        for name, L in (("Lx", lx), ("Ly", ly)) + ((() if wall else (("Lz", lz),))):
+            if L is None or not math.isfinite(L) or L <= 0:
+                raise ValueError(f"box length {name} must be a positive number, got {L!r}")
+            if n >= 2 and L < 2.0:
+                raise ValueError(f"box length {name} = {L} is below 2 diameters: with N >= 2 a sphere "
+                                 "could touch two images of one neighbour")
+        if not math.isfinite(gravity) or gravity < 0:
+            raise ValueError(f"gravity must be >= 0, got {gravity!r}")
+        if gravity > 0 and not wall:
+            raise ValueError("gravity needs the wall (wall=True): a periodic z with gravity has no ground")
+        if wall:
+            low = int(np.argmin(pos[:, 2]))
+            if pos[low, 2] < 0.5 - 1e-9:
+                raise ValueError(f"sphere {low} has its centre at z = {pos[low, 2]!r}, below the wall "
+                                 "(centres must be at z >= 0.5)")
+        if check_overlaps:
+            hit = _first_overlap(pos, (lx, ly, lz), 1e-9)
+            if hit:
+                i, j, d = hit
+                raise ValueError(f"spheres {i} and {j} overlap: centre distance {d:.12g} < 1")
+        last = (np.full(n, -np.inf) if last_collision is None
+                else as_state_array(last_collision, "last_collision", n, cols=None))
+        self._box = (float(lx), float(ly), None if wall else float(lz))
+        self._wall = bool(wall)
+        self._gravity = float(gravity)
+        self._restitution = restitution
+        self.event_cap = DEFAULT_EVENT_CAP if event_cap is None else int(event_cap)
+        if self.event_cap < 1:
+            raise ValueError(f"event_cap must be >= 1, got {event_cap!r}")
+        self._core = _core.Engine(pos, vel, lx=lx, ly=ly, lz=lz if lz is not None else 0.0, wall=wall,
+                                  gravity=gravity, time=float(time), last_collision=last,
+                                  all_pairs=all_pairs, **restitution.core_args())
+        self._cache: dict = {}
+
+    # ---- construction from / to state ----
+    def state(self) -> dict:
+        """The full state: everything needed to continue bitwise identically."""
+        return {"positions": self._core.positions(), "velocities": self._core.velocities(),
+                "time": np.array(self._core.time), "last_collision": self._core.last_collision()}
+
+    @classmethod
+    def from_state(cls, state: Mapping, *, box, wall: bool, gravity: float, restitution: Restitution,
+                   event_cap: int | None = None) -> "Simulation":
+        return cls(state["positions"], state["velocities"], box, wall=wall, gravity=gravity,
+                   restitution=restitution, time=float(np.asarray(state["time"])),
+                   last_collision=state.get("last_collision"), event_cap=event_cap, check_overlaps=False)
+
+    # ---- dynamics ----
+    def advance(self, dt: float) -> int:
+        """Advance by dt (>= 0); returns the number of events processed."""
+        if not math.isfinite(dt) or dt < 0:
+            raise ValueError(f"advance needs a finite dt >= 0, got {dt!r}")
+        self._cache.clear()
+        return self._core.advance(float(dt), self.event_cap)
+
+    def advance_collisions(self, n_pair: int) -> int:
+        """Advance until n_pair more pair collisions happened; returns events processed."""
+        if n_pair < 0:
+            raise ValueError(f"advance_collisions needs n_pair >= 0, got {n_pair!r}")
+        self._cache.clear()
+        return self._core.advance_collisions(int(n_pair), self.event_cap)
+
+    def tap(self, amplitude: float, layer_height: float = 1.0) -> int:
+        """Add ``amplitude`` to v_z of every sphere with centre z < layer_height; returns how many."""
+        if not math.isfinite(amplitude) or amplitude < 0:
+            raise ValueError(f"tap amplitude A must be >= 0, got {amplitude!r}")
+        if not math.isfinite(layer_height) or layer_height <= 0:
+            raise ValueError(f"bottom_layer_height must be > 0, got {layer_height!r}")
+        self._cache.clear()
+        return self._core.tap(float(amplitude), float(layer_height))
+
+    # ---- observables (read-only arrays the user may keep) ----
+    def _frozen(self, key: str, make):
+        if key not in self._cache:
+            arr = make()
+            arr.setflags(write=False)
+            self._cache[key] = arr
+        return self._cache[key]
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self._frozen("positions", self._core.positions)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self._frozen("velocities", self._core.velocities)
+
+    @property
+    def n(self) -> int:
+        return self._core.n
+
+    @property
+    def box(self) -> tuple:
+        return self._box
+
+    @property
+    def wall(self) -> bool:
+        return self._wall
+
+    @property
+    def gravity(self) -> float:
+        return self._gravity
+
+    @property
+    def restitution(self) -> Restitution:
+        return self._restitution
+
+    @property
+    def time(self) -> float:
+        return self._core.time
+
+    @property
+    def kinetic_energy(self) -> float:
+        return self._core.kinetic_energy
+
+    @property
+    def potential_energy(self) -> float:
+        return self._core.potential_energy
+
+    @property
+    def energy(self) -> float:
+        return self._core.kinetic_energy + self._core.potential_energy
+
+    @property
+    def area(self) -> float:
+        return self._box[0] * self._box[1]
+
+    @property
+    def volume(self) -> float:
+        """The paper's V = Lx Ly (max z + 1/2) for a bed; Lx Ly Lz in bulk."""
+        if not self._wall:
+            return self.area * self._box[2]
+        return self.area * (self._core.max_z + 0.5)
+
+    @property
+    def bulk_volume(self) -> float:
+        """A volume measure insensitive to the single highest sphere: Lx Ly 2<z>."""
+        if not self._wall:
+            return self.volume
+        return self.area * 2.0 * self._core.mean_z
+
+    @property
+    def packing_fraction(self) -> float:
+        return self.n * math.pi / 6.0 / self.volume
+
+    @property
+    def event_counts(self) -> dict:
+        return self._core.counts()
+
+    @property
+    def max_overlap(self) -> float:
+        """Largest overlap (1 - r for pairs, 1/2 - z for the wall) met at a collision."""
+        return self._core.max_overlap
+
+    def reset_virial(self) -> None:
+        self._core.reset_virial()
+
+    def pressure(self) -> float:
+        """Collision-virial pressure since the last reset_virial(), bulk mode only:
+        P = (2 K / 3 + W / (3 t)) / V with W = sum over collisions of r_ij . dp_i."""
+        if self._wall:
+            raise ValueError("pressure() is defined for the bulk (periodic z) mode only")
+        t = self._core.virial_time
+        if t <= 0:
+            raise ValueError("pressure() needs time to have passed since reset_virial()")
+        return (2.0 * self.kinetic_energy / 3.0 + self._core.virial / (3.0 * t)) / self.volume
+
+    def record_events(self, max_records: int) -> None:
+        """Keep the first max_records pair and wall events of later advances (for tests)."""
+        self._core.record_events(int(max_records))
+
+    def event_log(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, [kind, i, j]) of recorded events; kind 1 = pair, 2 = wall."""
+        t, kij = self._core.event_log()
+        return t, kij.astype(np.int64)
+
+    def __repr__(self) -> str:
+        mode = "bed" if self._wall else "bulk"
+        return (f"Simulation(N={self.n}, {mode}, box={self._box}, g={self._gravity}, "
+                f"{self._restitution!r}, t={self.time:.6g})")

@@ -1,0 +1,100 @@
+// The one translation file between the C++ engine and Python (module edmd._core).
+// Arrays handed out are fresh copies owned by a capsule, so nothing a later step
+// does can change an array the user already holds.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <cstring>
+
+#include "engine.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using edmd::Engine;
+
+using In3 = nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
+using In1 = nb::ndarray<const double, nb::shape<-1>, nb::c_contig, nb::device::cpu>;
+
+namespace {
+template <class Fill>
+nb::ndarray<nb::numpy, double> owned(std::size_t rows, std::size_t cols, Fill fill) {
+    std::size_t size = rows * (cols ? cols : 1);
+    double* data = new double[size ? size : 1];
+    fill(data);
+    nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+    if (cols) return nb::ndarray<nb::numpy, double>(data, {rows, cols}, owner);
+    return nb::ndarray<nb::numpy, double>(data, {rows}, owner);
+}
+}  // namespace
+
+NB_MODULE(_core, m) {
+    m.doc() = "EDMD engine core (private; use edmd.Simulation)";
+    nb::exception<edmd::CollapseError>(m, "CollapseError", PyExc_RuntimeError);
+
+    nb::class_<Engine>(m, "Engine")
+        .def("__init__",
+             [](Engine* self, In3 pos, In3 vel, double lx, double ly, double lz, bool wall, double g,
+                int law, double e, double u_c, double u0, double p, double t_c, double time,
+                In1 last_collision, bool all_pairs) {
+                 edmd::Restitution r;
+                 r.law = static_cast<edmd::Law>(law);
+                 r.e = e; r.u_c = u_c; r.u0 = u0; r.p = p; r.t_c = t_c;
+                 edmd::Box box{lx, ly, lz, wall};
+                 new (self) Engine(pos.shape(0), pos.data(), vel.data(), box, g, r, time,
+                                   last_collision.shape(0) ? last_collision.data() : nullptr, all_pairs);
+             },
+             "positions"_a, "velocities"_a, "lx"_a, "ly"_a, "lz"_a, "wall"_a, "gravity"_a, "law"_a,
+             "e"_a, "u_c"_a, "u0"_a, "p"_a, "t_c"_a, "time"_a, "last_collision"_a, "all_pairs"_a)
+        .def("advance", &Engine::advance, "dt"_a, "cap"_a, nb::call_guard<nb::gil_scoped_release>())
+        .def("advance_collisions", &Engine::advance_collisions, "n_pair"_a, "cap"_a,
+             nb::call_guard<nb::gil_scoped_release>())
+        .def("tap", &Engine::tap, "amplitude"_a, "layer_height"_a)
+        .def_prop_ro("n", &Engine::size)
+        .def_prop_ro("time", &Engine::time)
+        .def_prop_ro("kinetic_energy", &Engine::kinetic_energy)
+        .def_prop_ro("potential_energy", &Engine::potential_energy)
+        .def_prop_ro("max_z", &Engine::max_z)
+        .def_prop_ro("mean_z", &Engine::mean_z)
+        .def_prop_ro("max_overlap", &Engine::max_overlap)
+        .def_prop_ro("virial", &Engine::virial)
+        .def_prop_ro("virial_time", &Engine::virial_time)
+        .def_prop_ro("cells_z", &Engine::cells_z)
+        .def("reset_virial", &Engine::reset_virial)
+        .def("counts", [](const Engine& e) {
+            const auto& c = e.counts();
+            nb::dict d;
+            d["pair"] = c.pair; d["wall"] = c.wall; d["cell"] = c.cell; d["stale"] = c.stale;
+            d["grow"] = c.grow;
+            return d;
+        })
+        .def("positions", [](const Engine& e) { return owned(e.size(), 3, [&](double* d) { e.copy_positions(d); }); })
+        .def("velocities", [](const Engine& e) { return owned(e.size(), 3, [&](double* d) { e.copy_velocities(d); }); })
+        .def("last_collision", [](const Engine& e) { return owned(e.size(), 0, [&](double* d) { e.copy_last_collision(d); }); })
+        .def("record_events", &Engine::record_events, "max_records"_a)
+        .def("event_log", [](const Engine& e) {
+            const auto& log = e.event_log();
+            std::size_t k = log.size();
+            auto t = owned(k, 0, [&](double* d) { for (std::size_t r = 0; r < k; ++r) d[r] = log[r].t; });
+            auto ij = owned(k, 3, [&](double* d) {
+                for (std::size_t r = 0; r < k; ++r) d[3 * r] = log[r].kind, d[3 * r + 1] = log[r].i, d[3 * r + 2] = log[r].j;
+            });
+            return nb::make_tuple(t, ij);
+        });
+
+    m.def("random_insertion",
+          [](std::size_t n, double l, std::uint64_t seed, std::uint64_t max_attempts) {
+              double* data = new double[3 * (n ? n : 1)];
+              try {
+                  nb::gil_scoped_release release;
+                  edmd::random_insertion(n, l, seed, max_attempts, data);
+              } catch (...) {
+                  delete[] data;
+                  throw;
+              }
+              nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+              return nb::ndarray<nb::numpy, double>(data, {n, 3}, owner);
+          },
+          "n"_a, "l"_a, "seed"_a, "max_attempts"_a);
+}

@@ -1,0 +1,570 @@
+#include "engine.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <sstream>
+
+namespace edmd {
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+// Cells are a hair wider than a diameter so a pair can only touch across one cell
+// boundary even when rounding leaves a centre a few ulps outside its cell.
+constexpr double kCellMin = 1.0 + 1e-9;
+constexpr std::size_t kRecent = 4096;
+
+// Wrap into [0, l): idempotent, so wrapping a wrapped state changes nothing.
+inline double wrap(double x, double l) {
+    double w = x - l * std::floor(x / l);
+    if (w < 0.0) w += l;
+    if (!(w < l)) w = 0.0;
+    return w;
+}
+
+// Later root of z0 + v t - g t^2 / 2 = zb (descending crossing), dz = z0 - zb.
+inline double descending_root(double dz, double v, double g) {
+    double disc = v * v + 2.0 * g * dz;
+    if (disc < 0.0) return v > 0.0 ? v / g : 0.0;  // apex below zb: rounding overlap
+    double s = std::sqrt(disc);
+    return v < 0.0 ? 2.0 * dz / (s - v) : (v + s) / g;
+}
+}  // namespace
+
+double Restitution::coefficient(double u, bool recent) const {
+    switch (law) {
+        case Law::Constant: return e;
+        case Law::Threshold: return u < u_c ? 1.0 : e;
+        case Law::Power: return u < u0 ? 1.0 - (1.0 - e) * std::pow(u / u0, p) : e;
+        case Law::TC: return recent ? 1.0 : e;
+    }
+    return e;
+}
+
+std::string Restitution::describe() const {
+    std::ostringstream s;
+    switch (law) {
+        case Law::Constant: s << "constant (e=" << e << ")"; break;
+        case Law::Threshold: s << "threshold (e=" << e << ", u_c=" << u_c << ")"; break;
+        case Law::Power: s << "power (e0=" << e << ", u0=" << u0 << ", p=" << p << ")"; break;
+        case Law::TC: s << "tc (e=" << e << ", t_c=" << t_c << ")"; break;
+    }
+    return s.str();
+}
+
+Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, double gravity,
+               Restitution law, double time, const double* last_collision, bool all_pairs)
+    : n_(n), p_(n), last_collision_(n, -kInf), box_(box), g_(gravity), law_(law), time_(time),
+      all_pairs_(all_pairs), recent_(kRecent, -1) {
+    for (std::size_t i = 0; i < n; ++i) {
+        p_[i] = {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2],
+                 vel[3 * i], vel[3 * i + 1], vel[3 * i + 2], time};
+        if (last_collision) last_collision_[i] = last_collision[i];
+    }
+    next_.assign(n, -1); prev_.assign(n, -1); cell_of_.assign(n, -1);
+    kx_.assign(n, 0); ky_.assign(n, 0); kz_.assign(n, 0);
+    ix_.assign(n, 0); iy_.assign(n, 0); iz_.assign(n, 0);
+    count_.assign(n, 0);
+    ev_.assign(n, Event{kInf, -1, 0, kNone, 0});
+    cross_.assign(n, Event{kInf, -1, 0, kNone, 0});
+    key_.assign(n, kInf);
+    inv_lx_ = 1.0 / box_.lx; inv_ly_ = 1.0 / box_.ly; inv_lz_ = box_.wall ? 0.0 : 1.0 / box_.lz;
+    heap_.resize(n); heap_pos_.resize(n);
+    virial_t0_ = time;
+    setup_grid();
+    for (auto& q : p_) {  // the stored state is always wrapped into the box
+        q.x = wrap(q.x, box_.lx);
+        q.y = wrap(q.y, box_.ly);
+        if (!box_.wall) q.z = wrap(q.z, box_.lz);
+    }
+}
+
+void Engine::setup_grid() {
+    auto ncells = [](double l) {
+        int c = static_cast<int>(std::floor(l / kCellMin));
+        return c < 3 ? 1 : c;  // fewer than 3 cells would alias the 27-cell stencil
+    };
+    ncx_ = all_pairs_ ? 1 : ncells(box_.lx);
+    ncy_ = all_pairs_ ? 1 : ncells(box_.ly);
+    wx_ = box_.lx / ncx_;
+    wy_ = box_.ly / ncy_;
+    if (box_.wall) {
+        wz_ = kCellMin;
+        double top = 0.0;
+        for (const auto& q : p_) top = std::max(top, q.z);
+        ncz_ = all_pairs_ ? 1 : static_cast<int>(top / wz_) + 2;
+        if (all_pairs_) wz_ = kInf;
+    } else {
+        ncz_ = all_pairs_ ? 1 : ncells(box_.lz);
+        wz_ = box_.lz / ncz_;
+    }
+    cell_head_.assign(static_cast<std::size_t>(ncx_) * ncy_ * ncz_, -1);
+}
+
+void Engine::grow_z(int needed) {
+    int grown = std::max(needed, ncz_ + ncz_ / 2 + 1);
+    // Cells are indexed z-major, so new layers append without renumbering old cells.
+    cell_head_.resize(static_cast<std::size_t>(ncx_) * ncy_ * grown, -1);
+    ncz_ = grown;
+    ++counts_.grow;
+}
+
+void Engine::cell_insert(int i) {
+    int c = cell_index(kx_[i], ky_[i], kz_[i]);
+    cell_of_[i] = c;
+    prev_[i] = -1;
+    next_[i] = cell_head_[c];
+    if (next_[i] >= 0) prev_[next_[i]] = i;
+    cell_head_[c] = i;
+}
+
+void Engine::cell_remove(int i) {
+    int c = cell_of_[i];
+    if (prev_[i] >= 0) next_[prev_[i]] = next_[i]; else cell_head_[c] = next_[i];
+    if (next_[i] >= 0) prev_[next_[i]] = prev_[i];
+}
+
+void Engine::rebase(int i, double t) {
+    Particle& q = p_[i];
+    double dt = t - q.t;
+    q.x += q.vx * dt;
+    q.y += q.vy * dt;
+    if (g_ != 0.0) {
+        q.z += (q.vz - 0.5 * g_ * dt) * dt;
+        q.vz -= g_ * dt;
+    } else {
+        q.z += q.vz * dt;
+    }
+    q.t = t;
+}
+
+void Engine::sync_all(double t) {
+    for (std::size_t i = 0; i < n_; ++i) {
+        rebase(static_cast<int>(i), t);
+        Particle& q = p_[i];
+        q.x = wrap(q.x, box_.lx);
+        q.y = wrap(q.y, box_.ly);
+        if (!box_.wall) q.z = wrap(q.z, box_.lz);
+    }
+    time_ = t;
+}
+
+void Engine::rebuild() {
+    std::fill(cell_head_.begin(), cell_head_.end(), -1);
+    for (std::size_t u = 0; u < n_; ++u) {
+        int i = static_cast<int>(u);
+        const Particle& q = p_[i];
+        kx_[i] = std::min(ncx_ - 1, static_cast<int>(q.x / wx_));
+        ky_[i] = std::min(ncy_ - 1, static_cast<int>(q.y / wy_));
+        if (box_.wall) {
+            int kz = all_pairs_ ? 0 : std::max(0, static_cast<int>(q.z / wz_));
+            if (kz >= ncz_) grow_z(kz + 2);
+            kz_[i] = kz;
+        } else {
+            kz_[i] = std::min(ncz_ - 1, static_cast<int>(q.z / wz_));
+        }
+        ix_[i] = iy_[i] = iz_[i] = 0;
+        cell_insert(i);
+    }
+    for (std::size_t u = 0; u < n_; ++u) heap_[u] = static_cast<int>(u), heap_pos_[u] = static_cast<int>(u);
+    for (std::size_t u = 0; u < n_; ++u) ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0}, key_[u] = kInf;
+    for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
+}
+
+// ---- event prediction: small free functions of the particles' own states ----
+
+void Engine::pair_event(int i, int j, Event& best) const {
+    const Particle& a = p_[i];
+    const Particle& b = p_[j];
+    double tr = std::max(a.t, b.t);
+    double da = tr - a.t, db = tr - b.t;
+    double dx = (b.x + b.vx * db) - (a.x + a.vx * da);
+    double dy = (b.y + b.vy * db) - (a.y + a.vy * da);
+    double dz, dvz;
+    if (g_ != 0.0) {
+        dz = (b.z + (b.vz - 0.5 * g_ * db) * db) - (a.z + (a.vz - 0.5 * g_ * da) * da);
+        dvz = (b.vz - g_ * db) - (a.vz - g_ * da);
+    } else {
+        dz = (b.z + b.vz * db) - (a.z + a.vz * da);
+        dvz = b.vz - a.vz;
+    }
+    dx -= box_.lx * std::nearbyint(dx * inv_lx_);
+    dy -= box_.ly * std::nearbyint(dy * inv_ly_);
+    if (!box_.wall) dz -= box_.lz * std::nearbyint(dz * inv_lz_);
+    double dvx = b.vx - a.vx, dvy = b.vy - a.vy;
+    double bb = dx * dvx + dy * dvy + dz * dvz;
+    if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
+    double c = dx * dx + dy * dy + dz * dz - 1.0;
+    double t;
+    if (c <= 0.0) {
+        t = tr;  // overlapping by rounding and approaching: collide at once
+    } else {
+        double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
+        double disc = bb * bb - v2 * c;
+        if (disc < 0.0) return;
+        t = tr + c / (-bb + std::sqrt(disc));
+    }
+    t = std::max(t, time_);
+    if (t < best.t) best = Event{t, j, count_[j], kPair, 0};
+}
+
+void Engine::wall_event(int i, Event& best) const {
+    const Particle& q = p_[i];
+    double dz = q.z - 0.5;
+    double tau;
+    if (g_ != 0.0) {
+        tau = descending_root(dz, q.vz, g_);
+    } else {
+        if (q.vz >= 0.0) return;
+        tau = dz > 0.0 ? dz / -q.vz : 0.0;
+    }
+    double t = std::max(q.t + tau, time_);
+    if (t < best.t) best = Event{t, -1, 0, kWall, 0};
+}
+
+void Engine::cell_event(int i, Event& best) const {
+    // Unlike collisions, a crossing depends on which branch of its parabola the sphere is on
+    // now, so it is predicted from the state at time_ (cells never feed back into trajectories).
+    const Particle& q = p_[i];
+    double dt = time_ - q.t;
+    double x = q.x + q.vx * dt, y = q.y + q.vy * dt;
+    double z = g_ != 0.0 ? q.z + (q.vz - 0.5 * g_ * dt) * dt : q.z + q.vz * dt;
+    double vz = q.vz - g_ * dt;
+    auto linear = [&](double x, double v, int k, int image, double w, double l, int ncell, int axis) {
+        if (ncell == 1 || v == 0.0) return;
+        double lo = k * w + image * l;
+        double bound = v > 0.0 ? lo + w : lo;
+        double t = time_ + std::max(0.0, (bound - x) / v);
+        if (t < best.t) best = Event{t, -1, 0, kCell, static_cast<std::int8_t>(v > 0.0 ? axis + 1 : -(axis + 1))};
+    };
+    linear(x, q.vx, kx_[i], ix_[i], wx_, box_.lx, ncx_, 0);
+    linear(y, q.vy, ky_[i], iy_[i], wy_, box_.ly, ncy_, 1);
+    if (!box_.wall) {
+        linear(z, vz, kz_[i], iz_[i], wz_, box_.lz, ncz_, 2);
+        return;
+    }
+    if (all_pairs_) return;
+    double lo = kz_[i] * wz_, hi = lo + wz_;
+    double tau = kInf;
+    std::int8_t dir = 0;
+    if (g_ != 0.0) {
+        if (vz > 0.0) {  // ascending: through the top if the apex is above it
+            double d = hi - z;
+            double disc = vz * vz - 2.0 * g_ * d;
+            if (disc >= 0.0) tau = 2.0 * d / (vz + std::sqrt(disc)), dir = 3;
+        }
+        // otherwise the descending branch: its root is the later one, so an apex just
+        // below a boundary can never be mistaken for a crossing
+        if (dir == 0 && kz_[i] > 0) tau = descending_root(z - lo, vz, g_), dir = -3;
+    } else if (vz > 0.0) {
+        tau = (hi - z) / vz, dir = 3;
+    } else if (vz < 0.0 && kz_[i] > 0) {
+        tau = (lo - z) / vz, dir = -3;
+    }
+    if (dir == 0) return;
+    double t = time_ + std::max(0.0, tau);
+    if (t < best.t) best = Event{t, -1, 0, kCell, dir};
+}
+
+int Engine::stencil(int i, int* xs, int& nx, int* ys, int& ny, int* zs, int& nz) const {
+    nx = ny = nz = 0;
+    for (int d = -1; d <= 1; ++d) {
+        if (ncx_ > 1 || d == 0) xs[nx++] = (kx_[i] + d + ncx_) % ncx_;
+        if (ncy_ > 1 || d == 0) ys[ny++] = (ky_[i] + d + ncy_) % ncy_;
+        if (box_.wall) {
+            int kz = kz_[i] + d;
+            if (kz >= 0 && kz < ncz_) zs[nz++] = kz;
+        } else if (ncz_ > 1 || d == 0) {
+            zs[nz++] = (kz_[i] + d + ncz_) % ncz_;
+        }
+    }
+    return nx * ny * nz;
+}
+
+void Engine::scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const {
+    for (int a = 0; a < nz; ++a)
+        for (int b = 0; b < ny; ++b)
+            for (int c = 0; c < nx; ++c)
+                for (int j = cell_head_[cell_index(xs[c], ys[b], zs[a])]; j >= 0; j = next_[j])
+                    if (j != i) pair_event(i, j, best);
+}
+
+void Engine::schedule(int i) {
+    key_[i] = std::min(ev_[i].t, cross_[i].t);
+    heap_fix(i);
+}
+
+void Engine::predict(int i) {
+    Event best{kInf, -1, 0, kNone, 0};
+    if (box_.wall) wall_event(i, best);
+    if (all_pairs_) {
+        for (std::size_t j = 0; j < n_; ++j)
+            if (static_cast<int>(j) != i) pair_event(i, static_cast<int>(j), best);
+    } else {
+        Event c{kInf, -1, 0, kNone, 0};
+        cell_event(i, c);
+        cross_[i] = c;
+        int xs[3], ys[3], zs[3], nx, ny, nz;
+        stencil(i, xs, nx, ys, ny, zs, nz);
+        scan(i, xs, nx, ys, ny, zs, nz, best);
+    }
+    ev_[i] = best;
+    schedule(i);
+}
+
+// ---- event processing ----
+
+void Engine::note(std::int32_t i, std::int32_t j) {
+    recent_[recent_pos_++ % kRecent] = i;
+    if (j >= 0) recent_[recent_pos_++ % kRecent] = j;
+}
+
+void Engine::do_pair(int i, int j, double t) {
+    rebase(i, t);
+    rebase(j, t);
+    Particle& a = p_[i];
+    Particle& b = p_[j];
+    double dx = a.x - b.x, dy = a.y - b.y, dz = a.z - b.z;
+    dx -= box_.lx * std::nearbyint(dx * inv_lx_);
+    dy -= box_.ly * std::nearbyint(dy * inv_ly_);
+    if (!box_.wall) dz -= box_.lz * std::nearbyint(dz * inv_lz_);
+    double r = std::sqrt(dx * dx + dy * dy + dz * dz);
+    double nx = dx / r, ny = dy / r, nz = dz / r;
+    double vn = (a.vx - b.vx) * nx + (a.vy - b.vy) * ny + (a.vz - b.vz) * nz;
+    if (vn < 0.0) {
+        bool recent = law_.law == Law::TC &&
+                      (t - last_collision_[i] < law_.t_c || t - last_collision_[j] < law_.t_c);
+        double e = law_.coefficient(-vn, recent);
+        double s = -0.5 * (1.0 + e) * vn;  // impulse magnitude on i along n
+        a.vx += s * nx; a.vy += s * ny; a.vz += s * nz;
+        b.vx -= s * nx; b.vy -= s * ny; b.vz -= s * nz;
+        virial_ += s * r;
+    }
+    max_overlap_ = std::max(max_overlap_, 1.0 - r);
+    last_collision_[i] = last_collision_[j] = t;
+    ++count_[i];
+    ++count_[j];
+    ++counts_.pair;
+    if (log_.size() < log_max_) log_.push_back({t, i, j, kPair});
+    note(i, j);
+    predict(i);
+    predict(j);
+}
+
+void Engine::do_wall(int i, double t) {
+    rebase(i, t);
+    Particle& q = p_[i];
+    max_overlap_ = std::max(max_overlap_, 0.5 - q.z);
+    if (q.z < 0.5) q.z = 0.5;  // a rounding-level overlap, removed so the next root is clean
+    if (q.vz < 0.0) {
+        bool recent = law_.law == Law::TC && t - last_collision_[i] < law_.t_c;
+        q.vz = -law_.coefficient(-q.vz, recent) * q.vz;
+    }
+    last_collision_[i] = t;
+    ++count_[i];
+    ++counts_.wall;
+    if (log_.size() < log_max_) log_.push_back({t, i, -1, kWall});
+    note(i, -1);
+    predict(i);
+}
+
+void Engine::do_cell(int i, int dir) {
+    cell_remove(i);
+    int axis = std::abs(dir) - 1;
+    int step = dir > 0 ? 1 : -1;
+    if (axis == 0) {
+        kx_[i] += step;
+        if (kx_[i] == ncx_) kx_[i] = 0, ++ix_[i];
+        else if (kx_[i] < 0) kx_[i] = ncx_ - 1, --ix_[i];
+    } else if (axis == 1) {
+        ky_[i] += step;
+        if (ky_[i] == ncy_) ky_[i] = 0, ++iy_[i];
+        else if (ky_[i] < 0) ky_[i] = ncy_ - 1, --iy_[i];
+    } else if (box_.wall) {
+        kz_[i] += step;
+        if (kz_[i] >= ncz_) grow_z(kz_[i] + 2);
+    } else {
+        kz_[i] += step;
+        if (kz_[i] == ncz_) kz_[i] = 0, ++iz_[i];
+        else if (kz_[i] < 0) kz_[i] = ncz_ - 1, --iz_[i];
+    }
+    cell_insert(i);
+    ++counts_.cell;
+    // The stored collision stays a lower bound for every old neighbour (a stale one is
+    // caught when it comes due), so only the face of cells that just came into reach is new.
+    Event c{kInf, -1, 0, kNone, 0};
+    cell_event(i, c);
+    cross_[i] = c;
+    int xs[3], ys[3], zs[3], nx, ny, nz;
+    stencil(i, xs, nx, ys, ny, zs, nz);
+    int face[1];
+    bool any = true;
+    if (axis == 0) face[0] = (kx_[i] + step + ncx_) % ncx_, nx = 1, std::copy(face, face + 1, xs);
+    else if (axis == 1) face[0] = (ky_[i] + step + ncy_) % ncy_, ny = 1, std::copy(face, face + 1, ys);
+    else if (box_.wall) {
+        int kz = kz_[i] + step;
+        any = kz >= 0 && kz < ncz_;
+        zs[0] = kz, nz = 1;
+    } else {
+        zs[0] = (kz_[i] + step + ncz_) % ncz_, nz = 1;
+    }
+    Event best = ev_[i];
+    if (any) scan(i, xs, nx, ys, ny, zs, nz, best);
+    ev_[i] = best;
+    schedule(i);
+}
+
+bool Engine::step(double t_end, bool& was_pair) {
+    was_pair = false;
+    int i = heap_[0];
+    if (cross_[i].t <= ev_[i].t) {
+        if (!(cross_[i].t <= t_end)) return false;
+        time_ = cross_[i].t;
+        do_cell(i, cross_[i].axis);
+        return true;
+    }
+    const Event e = ev_[i];
+    if (!(e.t <= t_end)) return false;
+    time_ = e.t;
+    switch (e.kind) {
+        case kPair:
+            if (count_[e.partner] != e.partner_count) {
+                ++counts_.stale;
+                predict(i);
+            } else {
+                do_pair(i, e.partner, e.t);
+                was_pair = true;
+            }
+            break;
+        case kWall: do_wall(i, e.t); break;
+        default: return false;  // nothing can ever happen (a lone sphere at rest)
+    }
+    return true;
+}
+
+void Engine::collapse(std::uint64_t events, double t_target, bool frozen) const {
+    std::map<int, int> freq;
+    for (auto k : recent_) if (k >= 0) ++freq[k];
+    std::vector<std::pair<int, int>> top(freq.begin(), freq.end());
+    std::sort(top.begin(), top.end(), [](auto& a, auto& b) { return a.second > b.second || (a.second == b.second && a.first < b.first); });
+    std::ostringstream s;
+    if (frozen)
+        s << "zero-time event loop: restitution law " << law_.describe() << ", " << events
+          << " events, time stuck at t=" << time_ << " (target t=" << t_target
+          << "): a sphere at rest on the wall or inelastic collapse. Spheres most involved in the last ";
+    else
+        s << "event cap exceeded: restitution law " << law_.describe() << " needed more than " << events
+          << " events (reached t=" << time_ << " of target t=" << t_target
+          << "): inelastic collapse or a law that chatters. Spheres most involved in the last ";
+    s << std::min<std::size_t>(kRecent, recent_pos_) << " event slots:";
+    for (std::size_t k = 0; k < top.size() && k < 8; ++k) s << " " << top[k].first << " (" << top[k].second << ")";
+    throw CollapseError(s.str());
+}
+
+std::uint64_t Engine::advance(double dt, std::uint64_t cap) {
+    double t_end = time_ + dt;
+    if (n_ == 0) { time_ = t_end; return 0; }
+    rebuild();
+    std::uint64_t events = 0, frozen = 0;
+    bool was_pair;
+    double last = time_;
+    while (step(t_end, was_pair)) {
+        if (++events > cap) collapse(events - 1, t_end, false);
+        // time standing still for this long is a zero-time loop (a sphere resting on the wall)
+        frozen = time_ == last ? frozen + 1 : 0;
+        last = time_;
+        if (frozen > 64 * n_ + 1024) collapse(events, t_end, true);
+    }
+    sync_all(t_end);
+    return events;
+}
+
+std::uint64_t Engine::advance_collisions(std::uint64_t n_pair, std::uint64_t cap) {
+    if (n_ == 0 || n_pair == 0) return 0;
+    rebuild();
+    std::uint64_t events = 0, pairs = 0, frozen = 0;
+    bool was_pair;
+    double last = time_;
+    while (pairs < n_pair && step(kInf, was_pair)) {
+        if (++events > cap) collapse(events - 1, kInf, false);
+        pairs += was_pair;
+        frozen = time_ == last ? frozen + 1 : 0;
+        last = time_;
+        if (frozen > 64 * n_ + 1024) collapse(events, kInf, true);
+    }
+    sync_all(time_);
+    return events;
+}
+
+std::size_t Engine::tap(double amplitude, double layer_height) {
+    std::size_t tapped = 0;
+    for (std::size_t i = 0; i < n_; ++i) {
+        if (p_[i].z < layer_height) {
+            p_[i].vz += amplitude;
+            ++count_[i];
+            ++tapped;
+        }
+    }
+    return tapped;
+}
+
+// ---- observables (the state is synchronised between calls) ----
+
+void Engine::copy_positions(double* out) const {
+    for (std::size_t i = 0; i < n_; ++i) out[3 * i] = p_[i].x, out[3 * i + 1] = p_[i].y, out[3 * i + 2] = p_[i].z;
+}
+void Engine::copy_velocities(double* out) const {
+    for (std::size_t i = 0; i < n_; ++i) out[3 * i] = p_[i].vx, out[3 * i + 1] = p_[i].vy, out[3 * i + 2] = p_[i].vz;
+}
+void Engine::copy_last_collision(double* out) const {
+    std::copy(last_collision_.begin(), last_collision_.end(), out);
+}
+double Engine::kinetic_energy() const {
+    double k = 0.0;
+    for (const auto& q : p_) k += q.vx * q.vx + q.vy * q.vy + q.vz * q.vz;
+    return 0.5 * k;
+}
+double Engine::potential_energy() const {
+    double u = 0.0;
+    for (const auto& q : p_) u += q.z;
+    return g_ * u;
+}
+double Engine::max_z() const {
+    double m = -kInf;
+    for (const auto& q : p_) m = std::max(m, q.z);
+    return m;
+}
+double Engine::mean_z() const {
+    double s = 0.0;
+    for (const auto& q : p_) s += q.z;
+    return n_ ? s / static_cast<double>(n_) : 0.0;
+}
+
+// ---- calendar ----
+
+void Engine::heap_swap(std::size_t a, std::size_t b) {
+    std::swap(heap_[a], heap_[b]);
+    heap_pos_[heap_[a]] = static_cast<int>(a);
+    heap_pos_[heap_[b]] = static_cast<int>(b);
+}
+
+void Engine::heap_fix(int i) {
+    std::size_t k = static_cast<std::size_t>(heap_pos_[i]);
+    while (k > 0) {
+        std::size_t parent = (k - 1) / 2;
+        if (!heap_less(heap_[k], heap_[parent])) break;
+        heap_swap(k, parent);
+        k = parent;
+    }
+    for (;;) {
+        std::size_t l = 2 * k + 1, r = l + 1, m = k;
+        if (l < n_ && heap_less(heap_[l], heap_[m])) m = l;
+        if (r < n_ && heap_less(heap_[r], heap_[m])) m = r;
+        if (m == k) break;
+        heap_swap(k, m);
+        k = m;
+    }
+}
+
+}  // namespace edmd

@@ -1,0 +1,177 @@
+// Event-driven molecular dynamics of smooth, monodisperse hard spheres.
+//
+// Units: diameter 1, mass 1, gravity g along -z. x and y are periodic; z is either
+// periodic (bulk fluid) or bounded below by a hard wall at centre height 1/2 with
+// an open top (the bed). The engine owns the hot loop only; validation, defaults
+// and the user's vocabulary live in the Python façade (edmd/simulation.py).
+//
+// Design notes (why, not what):
+// * State is the source of truth: (position, velocity, clock) per particle. Cells,
+//   image counters and the event calendar are caches, rebuilt from the state at the
+//   start of every advance(), so a run resumed from state() is bitwise identical to
+//   an uninterrupted one.
+// * Every predicted event time is a function of the particles' own states only
+//   (never of the moment the prediction is made), and cell crossings do not rebase
+//   a particle's clock. Hence the cell-list engine and the all-pairs reference make
+//   bitwise identical trajectories, which is what the brute-force test checks.
+// * Event detection follows Bannerman, Strobl, Formella & Poeschel, Comput. Part.
+//   Mech. 1, 191 (2014): overlapping-and-approaching pairs collide at once,
+//   receding ones never; parabola roots are taken in cancellation-free forms; a
+//   cell crossing at an apex is predicted for the descending branch.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace edmd {
+
+enum class Law : int { Constant = 0, Threshold = 1, Power = 2, TC = 3 };
+
+// Normal restitution e(u) as a function of the normal approach speed u.
+struct Restitution {
+    Law law = Law::Constant;
+    double e = 1.0;    // constant, threshold, tc: e; power: e0 (reached at u >= u0)
+    double u_c = 0.0;  // threshold: e = 1 below u_c
+    double u0 = 1.0;   // power: e(u) = 1 - (1 - e0) (u/u0)^p below u0
+    double p = 1.0;
+    double t_c = 0.0;  // tc: elastic if either sphere collided within t_c
+    double coefficient(double u, bool recent_collision) const;
+    std::string describe() const;
+};
+
+enum EventKind : std::uint8_t { kNone = 0, kPair = 1, kWall = 2, kCell = 3 };
+
+struct Box {
+    double lx = 1.0, ly = 1.0, lz = 1.0;  // lz is ignored when wall is true
+    bool wall = false;                    // true: hard wall at z = 0, open top
+};
+
+struct EventRecord {
+    double t;
+    std::int32_t i, j;  // j = -1 for wall and cell events
+    std::uint8_t kind;
+};
+
+// Raised when an advance would exceed its event cap (inelastic collapse, chattering).
+class CollapseError : public std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+struct Counts {
+    std::uint64_t pair = 0, wall = 0, cell = 0, stale = 0, grow = 0;
+    std::uint64_t total() const { return pair + wall + cell + stale; }
+};
+
+class Engine {
+public:
+    // pos, vel: n x 3 row-major. last_collision may be null (all -inf).
+    Engine(std::size_t n, const double* pos, const double* vel, Box box, double gravity,
+           Restitution law, double time, const double* last_collision, bool all_pairs);
+
+    // Advance the system to time() + dt; returns the number of events processed.
+    std::uint64_t advance(double dt, std::uint64_t cap);
+    // Advance until n_pair more pair collisions have happened (bulk equilibration).
+    std::uint64_t advance_collisions(std::uint64_t n_pair, std::uint64_t cap);
+    // Add `amplitude` to v_z of every sphere with centre z < layer_height.
+    std::size_t tap(double amplitude, double layer_height);
+
+    std::size_t size() const { return n_; }
+    double time() const { return time_; }
+    const Box& box() const { return box_; }
+    double gravity() const { return g_; }
+    const Restitution& restitution() const { return law_; }
+    void copy_positions(double* out) const;   // n x 3
+    void copy_velocities(double* out) const;  // n x 3
+    void copy_last_collision(double* out) const;
+    double kinetic_energy() const;
+    double potential_energy() const;
+    double max_z() const;
+    double mean_z() const;
+    const Counts& counts() const { return counts_; }
+    double max_overlap() const { return max_overlap_; }
+    // Collision virial sum_c r_ij . dp_i and the time it was accumulated over.
+    double virial() const { return virial_; }
+    double virial_time() const { return time_ - virial_t0_; }
+    void reset_virial() { virial_ = 0.0; virial_t0_ = time_; }
+    std::size_t cells_z() const { return ncz_; }
+
+    void record_events(std::size_t max_records) { log_max_ = max_records; log_.clear(); }
+    const std::vector<EventRecord>& event_log() const { return log_; }
+
+private:
+    struct Particle { double x, y, z, vx, vy, vz, t; };
+    struct Event { double t; std::int32_t partner; std::uint32_t partner_count; std::uint8_t kind; std::int8_t axis; };
+
+    // state
+    std::size_t n_;
+    std::vector<Particle> p_;
+    std::vector<double> last_collision_;
+    Box box_;
+    double g_;
+    Restitution law_;
+    double time_;
+    bool all_pairs_;
+
+    // caches: cells (linked lists), image counters, calendar
+    int ncx_ = 1, ncy_ = 1, ncz_ = 1;
+    double wx_ = 1, wy_ = 1, wz_ = 1;
+    std::vector<int> cell_head_, next_, prev_, cell_of_;
+    std::vector<int> kx_, ky_, kz_, ix_, iy_, iz_;
+    std::vector<std::uint32_t> count_;
+    std::vector<Event> ev_;     // earliest collision (pair or wall) of each sphere
+    std::vector<Event> cross_;  // its next cell crossing (kept apart so a crossing only scans the new face)
+    std::vector<double> key_;   // calendar key: min(ev_.t, cross_.t)
+    double inv_lx_ = 1, inv_ly_ = 1, inv_lz_ = 1;
+    std::vector<int> heap_, heap_pos_;
+
+    // diagnostics
+    Counts counts_;
+    double max_overlap_ = 0.0;
+    double virial_ = 0.0, virial_t0_ = 0.0;
+    std::vector<EventRecord> log_;
+    std::size_t log_max_ = 0;
+    std::vector<std::int32_t> recent_;  // ring of recent event participants, for error messages
+    std::size_t recent_pos_ = 0;
+
+    void setup_grid();
+    void rebuild();
+    void sync_all(double t);
+    void rebase(int i, double t);
+    int cell_index(int kx, int ky, int kz) const { return (kz * ncy_ + ky) * ncx_ + kx; }
+    void cell_insert(int i);
+    void cell_remove(int i);
+    void grow_z(int needed_layers);
+
+    void predict(int i);
+    int stencil(int i, int* xs, int& nx, int* ys, int& ny, int* zs, int& nz) const;
+    void scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const;
+    void schedule(int i);
+    void pair_event(int i, int j, Event& best) const;
+    void wall_event(int i, Event& best) const;
+    void cell_event(int i, Event& best) const;
+
+    void do_pair(int i, int j, double t);
+    void do_wall(int i, double t);
+    void do_cell(int i, int axis);
+    bool step(double t_end, bool& was_pair);  // false when the next event is beyond t_end
+    [[noreturn]] void collapse(std::uint64_t events, double t_target, bool frozen) const;
+    void note(std::int32_t i, std::int32_t j);
+
+    // indexed min-heap over particles, ordered by (event time, particle index)
+    bool heap_less(int a, int b) const {
+        return key_[a] < key_[b] || (key_[a] == key_[b] && a < b);
+    }
+    void heap_fix(int i);
+    void heap_swap(std::size_t a, std::size_t b);
+};
+
+// Random sequential insertion of n non-overlapping unit spheres in a periodic cube of
+// side l. Deterministic in seed (xoshiro256**). Throws std::runtime_error when
+// max_attempts is exhausted.
+void random_insertion(std::size_t n, double l, std::uint64_t seed, std::uint64_t max_attempts,
+                      double* out);
+
+}  // namespace edmd
