@@ -30,7 +30,8 @@ import numpy as np
 
 from analysis.ks import eps_star, ks_distances_sorted
 
-__all__ = ["Convergence", "ConvergenceResults", "InvariantEnsemble", "clean_ensemble", "histogram_series"]
+__all__ = ["Convergence", "ConvergenceResults", "InvariantEnsemble", "binned_distances", "clean_ensemble",
+           "histogram_series"]
 
 
 def clean_ensemble(volumes, *, name: str = "volumes", amplitude=None) -> tuple[np.ndarray, int]:
@@ -75,6 +76,16 @@ def histogram_series(volumes, taps, *, bins=60, range=None):
     edges = np.histogram_bin_edges(data, bins=bins, range=range)
     dens = np.stack([np.histogram(data[:, c], bins=edges, density=True)[0] for c in np.arange(len(taps))])
     return edges, dens
+
+
+def binned_distances(volumes, pairs, bins) -> np.ndarray:
+    """KS distances between binned histograms of taps (common edges over all taps)."""
+    edges = np.histogram_bin_edges(volumes, bins=bins)
+    cdf = np.empty((volumes.shape[1], edges.size - 1))
+    for i in range(volumes.shape[1]):
+        c = np.histogram(volumes[:, i], bins=edges)[0]
+        cdf[i] = np.cumsum(c) / c.sum()
+    return np.abs(cdf[pairs[:, 0]] - cdf[pairs[:, 1]]).max(axis=1)
 
 
 @dataclass
@@ -136,11 +147,14 @@ class Convergence:
     n_particles : if given, <phi> = N pi/6 <1/V> is reported.
     invariant_tap : "last" (default) or an explicit tap index > I for the invariant histogram.
     amplitude : label used in error messages.
+    bins : None (default) for the exact raw-sample distance; an int or an array of
+        edges for the distance between binned histograms on common bins over all
+        taps (analysis.ks.ks_distance_binned: CDFs compared at bin edges only).
     """
 
     def __init__(self, volumes, *, K: int = 25, alpha: float = 0.01, c_method: str = "paper",
                  n_particles: int | None = None, invariant_tap="last", amplitude=None,
-                 grid_size: int = 16384):
+                 bins=None, grid_size: int = 16384):
         self.volumes = volumes
         self.K = int(K)
         if self.K < 1:
@@ -150,6 +164,7 @@ class Convergence:
         self.n_particles = n_particles
         self.invariant_tap = invariant_tap
         self.amplitude = amplitude
+        self.bins = bins
         self.grid_size = grid_size
         self.results: ConvergenceResults | None = None
 
@@ -158,13 +173,17 @@ class Convergence:
         n_rep, ntap = v.shape
         T = ntap - 1
         K = self.K
-        samples = [np.sort(v[:, i]) for i in range(ntap)]
         pairs = [(i, i + k) for i in range(ntap) for k in range(1, K + 1) if i + k <= T]
         D = np.full((ntap, K), np.nan)
         E = np.full((ntap, K), np.nan)
         if pairs:
             pairs = np.array(pairs)
-            d = ks_distances_sorted(samples, pairs, grid_size=self.grid_size)
+            if self.bins is None:
+                samples = [np.sort(v[:, i]) for i in range(ntap)]
+                d = ks_distances_sorted(samples, pairs, grid_size=self.grid_size)
+                del samples
+            else:
+                d = binned_distances(v, pairs, self.bins)
             D[pairs[:, 0], pairs[:, 1] - pairs[:, 0] - 1] = d
             E[pairs[:, 0], pairs[:, 1] - pairs[:, 0] - 1] = eps_star(n_rep, n_rep, self.alpha, self.c_method)
         below = D < E  # False where NaN

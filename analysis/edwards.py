@@ -184,7 +184,8 @@ class EdwardsTest:
         if m < 4:
             raise ValueError(
                 f"Edwards test {self.amplitudes}: only {m} bins have >= {self.min_count} counts in both "
-                f"histograms (need 4): the histograms barely overlap")
+                f"histograms (need 4; samples n1={v1.size}, n2={v2.size}): too few samples or too little "
+                f"overlap")
         x, y, s = h["centres"][mask], h["y"][mask], h["sigma"][mask]
         lin = weighted_polyfit(x, y, s, 1)
         quad = weighted_polyfit(x, y, s, 2)

@@ -32,7 +32,7 @@ from analysis.edwards import EdwardsTest
 from analysis.ergodicity import Ergodicity
 from analysis.io import DataError, VolumeData, load_volumes
 
-__all__ = ["write_report", "analyze", "format_number", "FIGURES"]
+__all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES"]
 
 FIGURES = {
     "fig1_histograms": "Fig. 1 - volume histogram evolution rho_i(V)",
@@ -306,6 +306,19 @@ def _render_md(summary, figs: dict, title: str) -> str:
         out += [f"### A = {format_number(e['amplitudes'][0])} / {format_number(e['amplitudes'][1])}: "
                 f"{e['verdict']}", "", _md_table(e), ""]
     return "\n".join(out) + "\n"
+
+
+def write_figures(source, outdir, *, measure: str = "volume", n_particles: int | None = None,
+                  trajectory_csv=None, fig1_amplitude=None, histogram_taps=None, **options) -> dict:
+    """Figs. 1-5 of a results file (or CSV / NPZ / VolumeData) as PNG and SVG in ``outdir``.
+
+    ``options`` are those of :func:`analyze` (K, alpha, c_method, burn_in, edwards_pairs,
+    bins, min_count). Returns {figure name: {"png": path, "svg": path}}.
+    """
+    data = source if isinstance(source, VolumeData) else load_volumes(
+        source, measure=measure, trajectory_csv=trajectory_csv, n_particles=n_particles)
+    _, objs = analyze(data, **options)
+    return _figures(data, objs, Path(outdir), fig1_amplitude, histogram_taps)
 
 
 def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha: float = 0.01,

@@ -88,3 +88,14 @@ def test_nan_rows_dropped_and_counted_other_nan_is_an_error():
 def test_bad_input_named(bad, msg):
     with pytest.raises(ValueError, match=msg):
         clean_ensemble(bad, amplitude=4.5)
+
+
+def test_binned_distances_equal_raw_when_bins_resolve_every_value():
+    rng = np.random.default_rng(6)
+    v = 100.0 + rng.integers(0, 30, size=(500, 40)).astype(float)  # integer volumes: ties everywhere
+    raw = Convergence(v, K=5).run().results
+    binned = Convergence(v, K=5, bins=np.arange(99.5, 130.5)).run().results  # one bin per value
+    np.testing.assert_allclose(binned.D, raw.D, rtol=0, atol=1e-12)  # same counts, same arithmetic
+    coarse = Convergence(v, K=5, bins=5).run().results
+    ok = np.isfinite(raw.D)
+    assert np.all(coarse.D[ok] <= raw.D[ok] + 1e-12)  # edges only: a lower bound

@@ -149,3 +149,13 @@ def test_amplitudes_without_completed_replicas_are_skipped_with_a_note(tmp_path)
     with pytest.raises(DataError, match="no amplitude has a completed replica"):
         write_report(VolumeData(source="empty", measure="volume", amplitudes=[1.0],
                                 ensembles={1.0: np.full((2, 3), np.nan)}), tmp_path / "o2")
+
+
+def test_write_figures_alone(tmp_path):
+    from analysis.report import write_figures
+    rng = np.random.default_rng(3)
+    d = VolumeData(source="f", measure="volume", amplitudes=[1.0, 2.0],
+                   ensembles={1.0: 50 + _ar(rng, (400, 30), 0.5), 2.0: 50.3 + _ar(rng, (400, 30), 0.5)})
+    paths = write_figures(d, tmp_path, K=5)
+    assert set(paths) == {"fig1_histograms", "fig2_ks_distances", "fig3_invariant", "fig5_edwards"}
+    assert all(p["png"].exists() and p["svg"].exists() for p in paths.values())
