@@ -10,8 +10,8 @@ inverse compactivities ``1/X_A2 - 1/X_A1``.
 
 Method (:class:`EdwardsTest`):
 
-* both samples are binned on common edges (default: ``bins`` equal-width bins
-  over the range of the pooled samples);
+* both samples are binned on common edges (default ``bins="fd"``: numpy's
+  Freedman-Diaconis rule on the pooled samples, at most 400 bins);
 * bins with at least ``min_count`` counts in **both** histograms form the
   overlap; y = ln((c1/n1)/(c2/n2)) there with the counting (Poisson) error
   sigma_y = sqrt(1/c1 + 1/c2);
@@ -37,6 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
+
+#: Upper limit on the number of bins an automatic rule (``bins="fd"`` etc.) may choose.
+MAX_AUTO_BINS = 400
 
 __all__ = ["EdwardsTest", "EdwardsResults", "LinearFit", "weighted_polyfit", "log_ratio"]
 
@@ -88,7 +91,10 @@ def log_ratio(v1, v2, *, bins="fd", range=None, min_count: int = 20):
     Returns dict: edges, centres, counts1, counts2, mask (overlap bins), y, sigma
     (y and sigma are NaN outside the overlap).
     """
-    edges = np.histogram_bin_edges(np.concatenate([v1, v2]), bins=bins, range=range)
+    pooled = np.concatenate([v1, v2])
+    edges = np.histogram_bin_edges(pooled, bins=bins, range=range)
+    if isinstance(bins, str) and edges.size - 1 > MAX_AUTO_BINS:  # e.g. fd on nearly discrete data
+        edges = np.histogram_bin_edges(pooled, bins=MAX_AUTO_BINS, range=range)
     c1 = np.histogram(v1, edges)[0].astype(np.float64)
     c2 = np.histogram(v2, edges)[0].astype(np.float64)
     n1, n2 = c1.sum(), c2.sum()
