@@ -8,11 +8,14 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 # Bitwise reproducibility: no -ffast-math, no FMA contraction that would differ between builds.
 set(EDMD_FLAGS -O3 -ffp-contract=off)
+# The engine is linked statically into the module: hidden symbols let the hot calls inline
+# instead of going through the PLT.
+set(EDMD_LIB_FLAGS -fvisibility=hidden -fvisibility-inlines-hidden -fno-semantic-interposition)
 
 # The engine is a plain C++ library: it builds and its C++ tests run without Python.
 add_library(edmd_engine STATIC edmd/src/engine.cpp edmd/src/insertion.cpp)
 target_include_directories(edmd_engine PUBLIC edmd/src)
-target_compile_options(edmd_engine PRIVATE ${EDMD_FLAGS})
+target_compile_options(edmd_engine PRIVATE ${EDMD_FLAGS} ${EDMD_LIB_FLAGS})
 set_target_properties(edmd_engine PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 option(EDMD_CXX_TESTS "build the C++ engine tests" OFF)

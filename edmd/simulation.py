@@ -14,7 +14,8 @@ from .restitution import Restitution
 DEFAULT_EVENT_CAP = 2_000_000_000
 
 
-def as_state_array(value, name: str, n: int | None = None, cols: int | None = 3) -> np.ndarray:
+def as_state_array(value, name: str, n: int | None = None, cols: int | None = 3,
+                   allow_minus_inf: bool = False) -> np.ndarray:
     """The one gate for arrays: float64, C-contiguous, the right shape, finite."""
     arr = np.ascontiguousarray(value, dtype=np.float64)
     shape = (n if n is not None else arr.shape[0] if arr.ndim else -1,) + ((cols,) if cols else ())
@@ -22,8 +23,9 @@ def as_state_array(value, name: str, n: int | None = None, cols: int | None = 3)
         want = "(N, 3)" if cols else "(N,)"
         raise ValueError(f"{name} must have shape {want}" + (f" with N = {n}" if n is not None else "")
                          + f", got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
+    ok = np.isfinite(arr) | (allow_minus_inf & (arr == -np.inf))
+    if not np.all(ok):
+        bad = np.argwhere(~ok)[0]
         raise ValueError(f"{name} has a non-finite value at index {tuple(int(i) for i in bad)}")
     return arr
 
@@ -98,7 +100,7 @@ class Simulation:
                 i, j, d = hit
                 raise ValueError(f"spheres {i} and {j} overlap: centre distance {d:.12g} < 1")
         last = (np.full(n, -np.inf) if last_collision is None
-                else as_state_array(last_collision, "last_collision", n, cols=None))
+                else as_state_array(last_collision, "last_collision", n, cols=None, allow_minus_inf=True))
         self._box = (float(lx), float(ly), None if wall else float(lz))
         self._wall = bool(wall)
         self._gravity = float(gravity)

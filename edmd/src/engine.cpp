@@ -15,6 +15,13 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kCellMin = 1.0 + 1e-9;
 constexpr std::size_t kRecent = 4096;
 
+// Round to nearest (ties to even) without a libm call: exact for |v| < 2^51, and unlike
+// std::nearbyint it inlines on baseline x86-64. Needs IEEE semantics (no -ffast-math).
+inline double round_nearest(double v) {
+    constexpr double kMagic = 6755399441055744.0;  // 1.5 * 2^52
+    return (v + kMagic) - kMagic;
+}
+
 // Wrap into [0, l): idempotent, so wrapping a wrapped state changes nothing.
 inline double wrap(double x, double l) {
     double w = x - l * std::floor(x / l);
@@ -189,9 +196,9 @@ void Engine::pair_event(int i, int j, Event& best) const {
         dz = (b.z + b.vz * db) - (a.z + a.vz * da);
         dvz = b.vz - a.vz;
     }
-    dx -= box_.lx * std::nearbyint(dx * inv_lx_);
-    dy -= box_.ly * std::nearbyint(dy * inv_ly_);
-    if (!box_.wall) dz -= box_.lz * std::nearbyint(dz * inv_lz_);
+    dx -= box_.lx * round_nearest(dx * inv_lx_);
+    dy -= box_.ly * round_nearest(dy * inv_ly_);
+    if (!box_.wall) dz -= box_.lz * round_nearest(dz * inv_lz_);
     double dvx = b.vx - a.vx, dvy = b.vy - a.vy;
     double bb = dx * dvx + dy * dvy + dz * dvz;
     if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
@@ -326,9 +333,9 @@ void Engine::do_pair(int i, int j, double t) {
     Particle& a = p_[i];
     Particle& b = p_[j];
     double dx = a.x - b.x, dy = a.y - b.y, dz = a.z - b.z;
-    dx -= box_.lx * std::nearbyint(dx * inv_lx_);
-    dy -= box_.ly * std::nearbyint(dy * inv_ly_);
-    if (!box_.wall) dz -= box_.lz * std::nearbyint(dz * inv_lz_);
+    dx -= box_.lx * round_nearest(dx * inv_lx_);
+    dy -= box_.ly * round_nearest(dy * inv_ly_);
+    if (!box_.wall) dz -= box_.lz * round_nearest(dz * inv_lz_);
     double r = std::sqrt(dx * dx + dy * dy + dz * dz);
     double nx = dx / r, ny = dy / r, nz = dz / r;
     double vn = (a.vx - b.vx) * nx + (a.vy - b.vy) * ny + (a.vz - b.vz) * nz;

@@ -1,0 +1,105 @@
+"""The engine against equations of state, conservation laws and a brute-force reference."""
+import math
+
+import numpy as np
+import pytest
+
+from edmd import Restitution, Simulation
+from edmd.protocol import bulk_fluid, open_bed
+
+
+def carnahan_starling(phi: float) -> float:
+    return (1 + phi + phi**2 - phi**3) / (1 - phi) ** 3
+
+
+@pytest.mark.parametrize("phi", [0.1, 0.2, 0.3, 0.45])
+def test_pressure_matches_carnahan_starling(phi):
+    n = 1000
+    method = "insertion" if phi <= 0.3 else "lattice"
+    sim = bulk_fluid(n, phi, seed=11, method=method, equilibration_collisions_per_particle=100)
+    z = []
+    for _ in range(10):  # 10 blocks of 20 collisions per sphere
+        sim.reset_virial()
+        sim.advance_collisions(10 * n)
+        z.append(sim.pressure() * sim.volume / (2.0 * sim.kinetic_energy / 3.0))
+    z = np.array(z)
+    mean, sem = z.mean(), z.std(ddof=1) / math.sqrt(len(z))
+    cs = carnahan_starling(phi)
+    # CS is within 0.3 % of simulation data up to freezing (Kolafa et al. 2004), below the 1 %
+    # tolerance; finite-N corrections at N = 1000 are O(1/N).
+    assert abs(mean - cs) < max(0.01 * cs, 3 * sem), (phi, mean, sem, cs)
+
+
+def small_bed(n: int, seed: int, restitution: Restitution, all_pairs: bool) -> Simulation:
+    fluid = bulk_fluid(n, 0.2, seed=seed, equilibration_collisions_per_particle=20)
+    pos = np.array(fluid.positions)
+    pos[:, 2] += 0.5
+    lx, ly, _ = fluid.box
+    # keep the fluid's velocities so the bed starts with flights, bounces and collisions
+    return Simulation(pos, fluid.velocities, (lx, ly, None), wall=True, gravity=1.0,
+                      restitution=restitution, all_pairs=all_pairs)
+
+
+@pytest.mark.parametrize("n,law", [(64, Restitution("power", e0=0.6, u0=1.0, p=2.0)),
+                                   (50, Restitution.elastic())])
+def test_cell_list_matches_all_pairs_reference(n, law):
+    logs = []
+    for all_pairs in (False, True):
+        sim = small_bed(n, 5, law, all_pairs)
+        sim.record_events(10_000)
+        while len(sim.event_log()[0]) < 10_000:
+            sim.advance(5.0)
+        logs.append(sim.event_log())
+    (t1, e1), (t2, e2) = logs
+    ij1 = np.sort(e1[:, 1:], axis=1)
+    ij2 = np.sort(e2[:, 1:], axis=1)
+    assert np.array_equal(e1[:, 0], e2[:, 0]), "event kinds differ"
+    assert np.array_equal(ij1, ij2), "event partners differ"
+    # predicted times depend only on the two spheres' states, so the match is in fact exact
+    np.testing.assert_allclose(t1, t2, rtol=0, atol=1e-9)
+    assert set(np.unique(e1[:, 0])) == {1, 2}, "both pair and wall events were exercised"
+
+
+def test_elastic_bed_conserves_energy_over_a_million_collisions():
+    sim = small_bed(250, 3, Restitution.elastic(), all_pairs=False)
+    e0 = sim.energy
+    worst = 0.0
+    while sim.event_counts["pair"] < 1_000_000:
+        sim.advance(20.0)
+        worst = max(worst, abs(sim.energy - e0) / e0)
+    # 1e-9: each collision and re-basing rounds at 1e-16; 1e6 of them random-walk to ~1e-13
+    assert worst < 1e-9
+
+
+def test_resume_from_state_is_bitwise_identical():
+    law = Restitution("power", e0=0.5, u0=1.0, p=3.0)
+    a = small_bed(120, 9, law, all_pairs=False)
+    a.advance(3.0)
+    state = a.state()
+    b = Simulation.from_state(state, box=a.box, wall=True, gravity=1.0, restitution=law)
+    for sim in (a, b):
+        sim.tap(4.0, 1.0)
+        sim.advance(7.0)
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.velocities, b.velocities)
+
+
+def test_returned_arrays_are_read_only_and_never_change():
+    sim = small_bed(40, 2, Restitution.elastic(), all_pairs=False)
+    pos = sim.positions
+    kept = pos.copy()
+    with pytest.raises(ValueError):
+        pos[0, 0] = 1.0
+    sim.advance(1.0)
+    assert np.array_equal(pos, kept)
+    assert not np.array_equal(sim.positions, kept)
+
+
+def test_tall_flights_grow_the_cell_grid_without_a_ceiling():
+    sim = small_bed(60, 4, Restitution("constant", e=0.9), all_pairs=False)
+    before = sim._core.cells_z
+    sim.tap(40.0, 100.0)  # every sphere: apex ~ 800 diameters up
+    sim.advance(30.0)
+    assert sim._core.cells_z > before + 100
+    assert sim.event_counts["grow"] >= 1
+    assert np.all(np.isfinite(sim.positions))
