@@ -37,7 +37,7 @@ __all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES
 FIGURES = {
     "fig1_histograms": "Fig. 1 - volume histogram evolution rho_i(V)",
     "fig2_ks_distances": "Fig. 2 - KS distances D[rho_i, rho_i+k], k = 1..K (black to yellow), eps* dashed",
-    "fig3_invariant": "Fig. 3 - equilibrium step I(A) and invariant <V>(A)",
+    "fig3_invariant": "Fig. 3 - equilibrium step I(A) and invariant \u27e8V\u27e9(A)",
     "fig4_ergodicity": "Fig. 4 - D^A(n) against eps*(n)",
     "fig5_edwards": "Fig. 5 - overlapping histograms: log ratios, histograms and fits",
 }
@@ -207,8 +207,8 @@ def _overview(summary):
         rows.append({
             "A": format_number(a),
             "I(A)": format_number(c["I"]) if c["converged"] else "never converges",
-            "<V>": f"{format_number(c['mean_volume'])} ± {format_number(c['mean_volume_se'])}",
-            "<phi>": (f"{format_number(c['mean_phi'])} ± {format_number(c['mean_phi_se'])}"
+            "\u27e8V\u27e9": f"{format_number(c['mean_volume'])} ± {format_number(c['mean_volume_se'])}",
+            "\u27e8phi\u27e9": (f"{format_number(c['mean_phi'])} ± {format_number(c['mean_phi_se'])}"
                       if c["mean_phi"] is not None else "n/a (N unknown)"),
             "ergodicity": f"{e['verdict']} (gap {format_number(e['ergodicity_gap'])})" if e else "no trajectory",
         })
@@ -339,7 +339,7 @@ def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha:
     figs = _figures(data, objs, out, fig1_amplitude, histogram_taps)
     summary["figures"] = {name: {k: Path(p).name for k, p in d.items()} for name, d in figs.items()}
     title = title or f"tapsuite analysis: {Path(data.source).name}"
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    (out / "report.md").write_text(_render_md(summary, figs, title))
-    (out / "report.html").write_text(_render_html(summary, figs, title))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    (out / "report.md").write_text(_render_md(summary, figs, title), encoding="utf-8")
+    (out / "report.html").write_text(_render_html(summary, figs, title), encoding="utf-8")
     return summary

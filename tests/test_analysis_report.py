@@ -71,8 +71,8 @@ def test_report_files_figures_and_numbers(report):
     for name in ("report.html", "report.md", "summary.json"):
         assert (out / name).stat().st_size > 0
     assert json.loads((out / "summary.json").read_text()) == summary
-    html = (out / "report.html").read_text()
-    md = (out / "report.md").read_text()
+    html = (out / "report.html").read_text(encoding="utf-8")
+    md = (out / "report.md").read_text(encoding="utf-8")
     # every figure, PNG and SVG, embedded in the HTML (self-contained: the bytes themselves)
     assert set(summary["figures"]) == set(FIGURES)
     for name in FIGURES:
@@ -114,7 +114,7 @@ def test_report_from_npz_without_n_particles_has_no_phi(tmp_path):
     d.to_npz(tmp_path / "exp.npz")
     s = write_report(tmp_path / "exp.npz", tmp_path / "out", K=10)
     assert s["convergence"]["1.0"]["mean_phi"] is None and s["ergodicity"] == {}
-    assert "n/a (N unknown)" in (tmp_path / "out" / "report.html").read_text()
+    assert "n/a (N unknown)" in (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
     assert "fig4_ergodicity" not in s["figures"]
 
 
