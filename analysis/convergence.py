@@ -119,6 +119,7 @@ class ConvergenceResults:
     reason: str
     first_k1_below: int | None    # first i with D[rho_i, rho_{i+1}] < eps* (the weaker criterion)
     invariant: InvariantEnsemble
+    later_fraction: float | None = None  # fraction of eligible taps i >= I that also meet the criterion
     mean_volume_by_tap: np.ndarray = field(repr=False, default=None)   # ensemble mean per tap
     mean_volume_se_by_tap: np.ndarray = field(repr=False, default=None)
 
@@ -129,6 +130,7 @@ class ConvergenceResults:
             "K": self.K, "alpha": self.alpha, "eps_star": float(np.nanmax(self.eps_star)),
             "n_replicas": self.n_replicas, "n_dropped_replicas": self.n_dropped,
             "taps": self.taps, "first_k1_below": self.first_k1_below,
+            "fraction_of_later_taps_meeting_criterion": self.later_fraction,
             "invariant_tap": inv.tap, "averages_from_tap": inv.first_tap,
             "mean_volume": inv.mean_volume, "mean_volume_se": inv.mean_volume_se,
             "mean_phi": inv.mean_phi, "mean_phi_se": inv.mean_phi_se,
@@ -225,6 +227,7 @@ class Convergence:
             D=D, eps_star=E, K=K, alpha=self.alpha, c_method=self.c_method, n_replicas=n_rep,
             n_dropped=dropped, taps=T, I=I, converged=converged, reason=reason,
             first_k1_below=first_k1, invariant=inv,
+            later_fraction=float(ok[I:T - K + 1].mean()) if converged else None,
             mean_volume_by_tap=v.mean(axis=0),
             mean_volume_se_by_tap=v.std(axis=0, ddof=1) / np.sqrt(n_rep) if n_rep > 1 else np.full(ntap, np.nan),
         )

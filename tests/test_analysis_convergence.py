@@ -24,6 +24,8 @@ def test_stationary_sequence_gives_I_zero():
     z = _replicas(np.random.default_rng(1))
     res = Convergence(500.0 + 2.0 * z, K=K).run().results
     assert res.converged and res.I == 0
+    # 25 comparisons at 1 % each per tap (correlated): most later taps pass too
+    assert res.later_fraction > 0.8
     assert res.D.shape == (T + 1, K) and np.isnan(res.D[T]).all() and np.isfinite(res.D[0]).all()
     assert res.invariant.tap == T and res.invariant.n == R and res.n_dropped == 0
     # <V> = 500 exactly in law; SE over replicas of the time average (tolerance 4 SE)
