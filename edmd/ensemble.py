@@ -231,6 +231,7 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
     text = scene.to_toml()
     if resume and force:
         raise EnsembleError("--resume and --force exclude each other")
+    fields = preflight(scene)  # the scene first: an engine rejection names the scene, not the file
     if output.exists():
         if resume:
             _check_same_scene(output, text)  # read-only first: a mismatch leaves the file untouched
@@ -242,7 +243,6 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
         log(f"tapsuite: {output} does not exist yet; starting a new run")
     if output.is_dir():
         raise EnsembleError(f"{output} is a directory")
-    fields = preflight(scene)
     trajectories = {a: scene.trajectory.taps for a in scene.trajectory_amplitudes()} or None
     meta = {"created_by": "tapsuite", "engine": ENGINE, "layout": layout,
             "replica_seed_rule": "SeedSequence(seed, spawn_key=(replica,)).generate_state(1, uint64)[0]",

@@ -168,8 +168,17 @@ def _cmd_analyze(args, argv) -> int:
         from analysis.report import write_report
     except ImportError as exc:
         raise RuntimeError(f"analysis.report is not available in this build ({exc})") from None
-    out = write_report(args.results, args.output)
-    print(f"tapsuite: report written to {out or args.output}")
+    from analysis.store import open_results
+    from edmd.scene import Scene, SceneError
+
+    burn_in = None
+    try:  # the stored scene says how many trajectory taps are burn-in
+        stored = Scene.loads(open_results(args.results).scene_text, source=args.results)
+        burn_in = stored.trajectory.burn_in if stored.trajectory else None
+    except SceneError:
+        pass
+    write_report(args.results, args.output, burn_in=burn_in)
+    print(f"tapsuite: report written to {args.output}/report.html")
     return EXIT_OK
 
 

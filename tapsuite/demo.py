@@ -65,7 +65,8 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
     else:
         report_dir = out / "report"
         log(f"tapsuite demo: writing the analysis report to {report_dir}/")
-        write_report(results, report_dir)
+        write_report(results, report_dir, burn_in=scene.trajectory.burn_in if scene.trajectory else None,
+                     title=f"tapsuite demo: {scene.name or Path(scene.source).name}")
         outputs["report"] = str(report_dir)
 
     wall = time.perf_counter() - t0
