@@ -37,6 +37,7 @@ __all__ = [
     "EnsembleError",
     "OutputExistsError",
     "Interrupted",
+    "UnitsFailed",
     "RunSummary",
     "run_unit",
     "prepare_scene_bed",
@@ -63,6 +64,18 @@ class OutputExistsError(EnsembleError):
     """The output file exists and neither resume nor force was asked for."""
 
 
+class UnitsFailed(EnsembleError):
+    """Some work units raised; every other unit was run and written.
+
+    ``failures`` lists ``(amplitude, replica, "ErrorType: message")``. The failed
+    units stay incomplete in the file; the reader masks them.
+    """
+
+    def __init__(self, message: str, failures: list):
+        super().__init__(message)
+        self.failures = failures
+
+
 class Interrupted(EnsembleError):
     """The run was interrupted (Ctrl-C); everything finished so far is on disk."""
 
@@ -83,6 +96,7 @@ class RunSummary:
     taps: int
     executor: str
     snapshot_files: list = field(default_factory=list)
+    failures: list = field(default_factory=list)  # (amplitude, replica, message) of units that raised
 
     @property
     def events_per_second(self) -> float:
@@ -340,9 +354,20 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
             f"({len(scene.tapping.amplitudes)} amplitudes x {scene.ensemble.replicas} replicas, "
             f"{scene.tapping.taps} taps, N = {scene.system.n_particles}) on {executor.description}")
         bar = _progress_bar(total, before, quiet, "replicas", "unit")
+        failures: list = []
         t0 = time.perf_counter()
         try:
-            for (a, r), res in executor.imap_unordered(run_unit, _units(scene, completed)):
+            for (a, r), res, err in executor.imap_unordered(run_unit, _units(scene, completed)):
+                if err is not None:
+                    if isinstance(err, SceneError):  # the scene itself is wrong: stop now
+                        raise err
+                    failures.append((a, r, f"{type(err).__name__}: {err}"))
+                    msg = f"tapsuite: unit A={a:g} replica {r} failed: {type(err).__name__}: {str(err)[:300]}"
+                    if bar.disable:
+                        log(msg)
+                    else:
+                        bar.write(msg, file=sys.stderr)
+                    continue
                 frames = res.pop("frames", None)
                 if frames:
                     path = snapshot_path(snapdir, a, r)
@@ -375,6 +400,13 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
                                 f"{before + summary.units_run} of {total} units are in {output}") from exc
         bar.close()
         summary.wall_seconds = time.perf_counter() - t0
+        summary.failures = failures
+        if failures:
+            shown = "; ".join(f"A={a:g} replica {r}: {m[:200]}" for a, r, m in failures[:3])
+            raise UnitsFailed(
+                f"{len(failures)} of {total - before} units failed (the engine raised; the other "
+                f"{summary.units_run} were written to {output} and the failed ones stay incomplete): "
+                f"{shown}{' ...' if len(failures) > 3 else ''}", failures)
         return summary
     finally:
         store.close()

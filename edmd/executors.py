@@ -2,8 +2,12 @@
 
 Every executor has one method that matters::
 
-    for key, result in executor.imap_unordered(fn, tasks):   # tasks: iterable of (key, args)
-        ...
+    for key, result, error in executor.imap_unordered(fn, tasks):   # tasks: iterable of (key, args)
+        ...   # error: the exception the unit raised (result None), or None
+
+A failing unit does not stop the others: its exception is handed back with its
+key, and the caller decides (the ensemble runner keeps going and reports).
+KeyboardInterrupt is never caught here.
 
 ``fn`` must be a top-level (picklable) function of plain data; results come
 back as they complete, in any order. At most ``window`` tasks are in flight,
@@ -45,9 +49,14 @@ class SerialExecutor:
     workers = 1
     description = "serial (in-process)"
 
-    def imap_unordered(self, fn: Callable, tasks: Iterable[Task]) -> Iterator[tuple[Any, Any]]:
+    def imap_unordered(self, fn: Callable, tasks: Iterable[Task]) -> Iterator[tuple[Any, Any, BaseException | None]]:
         for key, args in tasks:
-            yield key, fn(*args)
+            try:
+                result = fn(*args)
+            except Exception as exc:  # noqa: BLE001 - handed to the caller with its key
+                yield key, None, exc
+            else:
+                yield key, result, None
 
     def close(self, cancel: bool = False) -> None:
         pass
@@ -88,7 +97,12 @@ class PoolExecutor(SerialExecutor):
             done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
             for fut in done:
                 key = pending.pop(fut)
-                yield key, fut.result()  # re-raises the unit's exception here
+                exc = fut.exception()
+                if exc is not None and not isinstance(exc, Exception):
+                    raise exc
+                if isinstance(exc, cf.process.BrokenProcessPool):
+                    raise exc  # the pool is gone: nothing more will complete
+                yield key, (None if exc else fut.result()), exc
             fill()
 
     def close(self, cancel: bool = False) -> None:
@@ -154,10 +168,13 @@ class DaskExecutor(SerialExecutor):
         for fut in ac:
             key = keys.pop(fut.key)
             self._live.pop(fut.key, None)
-            result = fut.result()  # re-raises the unit's exception here
+            if fut.status == "error":
+                exc, result = fut.exception(), None
+            else:
+                exc, result = None, fut.result()
             fut.release()
             submit_one()
-            yield key, result
+            yield key, result, exc
 
     def close(self, cancel: bool = False) -> None:
         if self._client is not None:

@@ -82,9 +82,9 @@ class Simulation:
         for name, L in (("Lx", lx), ("Ly", ly)) + ((() if wall else (("Lz", lz),))):
             if L is None or not math.isfinite(L) or L <= 0:
                 raise ValueError(f"box length {name} must be a positive number, got {L!r}")
-            if n >= 2 and L < 2.0:
-                raise ValueError(f"box length {name} = {L} is below 2 diameters: with N >= 2 a sphere "
-                                 "could touch two images of one neighbour")
+            if L < 1.0:
+                raise ValueError(f"box length {name} = {L} is below one diameter: a sphere would "
+                                 "overlap its own periodic image")
         if not math.isfinite(gravity) or gravity < 0:
             raise ValueError(f"gravity must be >= 0, got {gravity!r}")
         if gravity > 0 and not wall:

@@ -196,24 +196,41 @@ void Engine::pair_event(int i, int j, Event& best) const {
         dz = (b.z + b.vz * db) - (a.z + a.vz * da);
         dvz = b.vz - a.vz;
     }
-    dx -= box_.lx * round_nearest(dx * inv_lx_);
-    dy -= box_.ly * round_nearest(dy * inv_ly_);
-    if (!box_.wall) dz -= box_.lz * round_nearest(dz * inv_lz_);
     double dvx = b.vx - a.vx, dvy = b.vy - a.vy;
-    double bb = dx * dvx + dy * dvy + dz * dvz;
-    if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
-    double c = dx * dx + dy * dy + dz * dz - 1.0;
-    double t;
-    if (c <= 0.0) {
-        t = tr;  // overlapping by rounding and approaching: collide at once
-    } else {
-        double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
-        double disc = bb * bb - v2 * c;
-        if (disc < 0.0) return;
-        t = tr + c / (-bb + std::sqrt(disc));
+    // The image is the nearest one now (not at tr: the states may be old and the spheres
+    // may have crossed the box since). With >= 3 cells along an axis a neighbour has only
+    // that image in reach until the next crossing re-predicts; with one cell (small boxes,
+    // the all-pairs reference) a crossing event every box length re-predicts, and the
+    // images within two box lengths cover every approach until then.
+    double tn = std::max(tr, time_) - tr;
+    int mx = static_cast<int>(round_nearest((dx + dvx * tn) * inv_lx_));
+    int my = static_cast<int>(round_nearest((dy + dvy * tn) * inv_ly_));
+    int mz = box_.wall ? 0 : static_cast<int>(round_nearest((dz + dvz * tn) * inv_lz_));
+    int rx = ncx_ >= 3 ? 0 : 2, ry = ncy_ >= 3 ? 0 : 2, rz = (box_.wall || ncz_ >= 3) ? 0 : 2;
+    double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
+    auto image = [&](double ex, double ey, double ez) {
+        double bb = ex * dvx + ey * dvy + ez * dvz;
+        if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
+        double c = ex * ex + ey * ey + ez * ez - 1.0;
+        double t;
+        if (c <= 0.0) {
+            t = tr;  // overlapping by rounding and approaching: collide at once
+        } else {
+            double disc = bb * bb - v2 * c;
+            if (disc < 0.0) return;
+            t = tr + c / (-bb + std::sqrt(disc));
+        }
+        t = std::max(t, time_);
+        if (t < best.t) best = Event{t, j, count_[j], kPair, 0};
+    };
+    if ((rx | ry | rz) == 0) {
+        image(dx - box_.lx * mx, dy - box_.ly * my, box_.wall ? dz : dz - box_.lz * mz);
+        return;
     }
-    t = std::max(t, time_);
-    if (t < best.t) best = Event{t, j, count_[j], kPair, 0};
+    for (int ox = mx - rx; ox <= mx + rx; ++ox)
+        for (int oy = my - ry; oy <= my + ry; ++oy)
+            for (int oz = mz - rz; oz <= mz + rz; ++oz)
+                image(dx - box_.lx * ox, dy - box_.ly * oy, box_.wall ? dz : dz - box_.lz * oz);
 }
 
 void Engine::wall_event(int i, Event& best) const {
@@ -238,8 +255,9 @@ void Engine::cell_event(int i, Event& best) const {
     double x = q.x + q.vx * dt, y = q.y + q.vy * dt;
     double z = g_ != 0.0 ? q.z + (q.vz - 0.5 * g_ * dt) * dt : q.z + q.vz * dt;
     double vz = q.vz - g_ * dt;
-    auto linear = [&](double x, double v, int k, int image, double w, double l, int ncell, int axis) {
-        if (ncell == 1 || v == 0.0) return;
+    // with a single cell along an axis the crossing (every box length) only re-predicts
+    auto linear = [&](double x, double v, int k, int image, double w, double l, int, int axis) {
+        if (v == 0.0) return;
         double lo = k * w + image * l;
         double bound = v > 0.0 ? lo + w : lo;
         double t = time_ + std::max(0.0, (bound - x) / v);
@@ -305,13 +323,13 @@ void Engine::schedule(int i) {
 void Engine::predict(int i) {
     Event best{kInf, -1, 0, kNone, 0};
     if (box_.wall) wall_event(i, best);
+    Event c{kInf, -1, 0, kNone, 0};
+    cell_event(i, c);
+    cross_[i] = c;
     if (all_pairs_) {
         for (std::size_t j = 0; j < n_; ++j)
             if (static_cast<int>(j) != i) pair_event(i, static_cast<int>(j), best);
     } else {
-        Event c{kInf, -1, 0, kNone, 0};
-        cell_event(i, c);
-        cross_[i] = c;
         int xs[3], ys[3], zs[3], nx, ny, nz;
         stencil(i, xs, nx, ys, ny, zs, nz);
         scan(i, xs, nx, ys, ny, zs, nz, best);
