@@ -1,0 +1,100 @@
+"""The LAMMPS ensemble into the results store: paired beds, resume, parallel processes."""
+
+import numpy as np
+import pytest
+
+from analysis.store import StoreError, open_results
+from edmd.ensemble import prepare_scene_bed
+from edmd.executors import PoolExecutor
+from edmd.scene import Scene, replica_seed
+from validation.lammps_ensemble import EXTRA_PER_TAP, run_lammps_ensemble
+from validation.lammps_scene import TimestepGuardError
+
+SCENE = """
+[system]
+n_particles = 30
+phi_initial = 0.2
+[restitution]
+law = "threshold"
+e = 0.8
+u_c = 0.05
+[preparation]
+settle_time = 10.0
+[tapping]
+amplitudes = [2.0, 3.0]
+interval = 3.0
+taps = 2
+[ensemble]
+replicas = 2
+seed = 99
+[lammps]
+contact_time = 1e-2
+restitution = 0.8
+{extra}
+"""
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return Scene.loads(SCENE.format(extra=""), source="ens.toml")
+
+
+@pytest.fixture(scope="module")
+def full_run(scene, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ens") / "lammps.h5"
+    summary = run_lammps_ensemble(scene, out, log=lambda *a: None)
+    return out, summary
+
+
+def test_store_holds_the_lammps_ensemble(scene, full_run):
+    out, summary = full_run
+    assert summary.units_run == 4 and not summary.failures
+    res = open_results(out)
+    assert res.engine == "lammps" and res.engine_version.startswith("2025")
+    assert set(EXTRA_PER_TAP) <= set(res.extra_names)
+    meta = res.metadata["lammps"]
+    assert meta["stiffness"] > 0 and meta["timestep"] == pytest.approx(5e-4)
+    np.testing.assert_array_equal(res.seeds, scene.replica_seeds())
+    for a in scene.tapping.amplitudes:
+        assert res.completed(a).all()
+        v = res.volumes(a)
+        assert v.shape == (2, 3) and np.all(np.isfinite(v))
+        assert np.all(res.extra(a, "max_overlap") < meta["max_overlap_fraction"])
+        assert np.all(res.events(a)[:, 1:] == round(3.0 / 5e-4))
+        # tap 0 is the EDMD prepared bed of the same replica seed
+        for r in range(2):
+            sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, r))
+            assert v[r, 0] == pytest.approx(sim.volume, rel=1e-14)
+
+
+def test_resume_gives_the_uninterrupted_numbers(scene, full_run, tmp_path):
+    ref = open_results(full_run[0])
+    out = tmp_path / "resumed.h5"
+    s1 = run_lammps_ensemble(scene, out, stop_after=1, log=lambda *a: None)
+    assert s1.units_run == 1
+    with pytest.raises(StoreError, match="already exists"):
+        run_lammps_ensemble(scene, out, log=lambda *a: None)
+    s2 = run_lammps_ensemble(scene, out, resume=True, log=lambda *a: None)
+    assert s2.units_done_before == 1 and s2.units_run == 3
+    res = open_results(out)
+    for a in scene.tapping.amplitudes:
+        np.testing.assert_array_equal(res.volumes(a), ref.volumes(a))
+        np.testing.assert_array_equal(res.extra(a, "max_overlap"), ref.extra(a, "max_overlap"))
+
+
+def test_parallel_processes_give_the_serial_numbers(scene, full_run, tmp_path):
+    ref = open_results(full_run[0])
+    out = tmp_path / "pool.h5"
+    with PoolExecutor(2) as ex:
+        run_lammps_ensemble(scene, out, executor=ex, log=lambda *a: None)
+    res = open_results(out)
+    for a in scene.tapping.amplitudes:
+        np.testing.assert_array_equal(res.volumes(a), ref.volumes(a))
+
+
+def test_guard_fails_before_any_work(tmp_path):
+    bad = Scene.loads(SCENE.format(extra="timestep_fraction = 0.5"), source="bad.toml")
+    out = tmp_path / "never.h5"
+    with pytest.raises(TimestepGuardError, match="bad.toml"):
+        run_lammps_ensemble(bad, out, log=lambda *a: None)
+    assert not out.exists()
