@@ -98,3 +98,39 @@ def test_guard_fails_before_any_work(tmp_path):
     with pytest.raises(TimestepGuardError, match="bad.toml"):
         run_lammps_ensemble(bad, out, log=lambda *a: None)
     assert not out.exists()
+
+
+def test_partition_worlds_under_mpirun_give_the_in_process_numbers(scene, full_run, tmp_path):
+    # 2 LAMMPS -partition worlds of one mpirun job; same inputs, printed with %.17g
+    ref = open_results(full_run[0])
+    out = tmp_path / "partitions.h5"
+    s = run_lammps_ensemble(scene, out, partitions=2, log=lambda *a: None)
+    assert s.units_run == 4
+    res = open_results(out)
+    for a in scene.tapping.amplitudes:
+        # the same trajectory; the measures are evaluated by LAMMPS's variable parser here
+        # and by numpy in-process (other operation and summation order): a few ulp apart
+        np.testing.assert_allclose(res.volumes(a), ref.volumes(a), rtol=1e-14)
+        np.testing.assert_allclose(res.bulk_volumes(a), ref.bulk_volumes(a), rtol=1e-13)
+        np.testing.assert_allclose(res.kinetic_energy(a), ref.kinetic_energy(a), rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(res.events(a), ref.events(a))
+        np.testing.assert_array_equal(res.extra(a, "tapped"), ref.extra(a, "tapped"))
+        np.testing.assert_allclose(res.extra(a, "max_overlap"), ref.extra(a, "max_overlap"), rtol=1e-15)
+
+
+def test_an_error_in_one_partition_world_surfaces_and_does_not_hang(tmp_path):
+    from validation.lammps_engine import OverlapGuardError
+
+    soft = Scene.loads(SCENE.format(extra="max_overlap_fraction = 0.01").replace(
+        "contact_time = 1e-2", "contact_time = 0.2"), source="soft.toml")
+    with pytest.raises(OverlapGuardError, match=r"max_overlap_fraction = 0.01 \(soft.toml\)"):
+        run_lammps_ensemble(soft, tmp_path / "soft.h5", partitions=2, log=lambda *a: None)
+
+
+def test_overlap_guard_in_a_worker_names_the_scene_file(tmp_path):
+    from validation.lammps_engine import OverlapGuardError
+
+    soft = Scene.loads(SCENE.format(extra="max_overlap_fraction = 0.01").replace(
+        "contact_time = 1e-2", "contact_time = 0.2"), source="soft.toml")
+    with pytest.raises(OverlapGuardError, match=r"\(soft.toml\)"):
+        run_lammps_ensemble(soft, tmp_path / "soft.h5", log=lambda *a: None)

@@ -39,6 +39,8 @@ __all__ = [
     "run_lammps_taps",
     "export_bed",
     "lammps_command",
+    "lammps_failure",
+    "driver_variables",
 ]
 
 _HALT = re.compile(r"Fix halt condition for fix-id overlap_guard met on step (\d+) with value ([-+0-9.eE]+)")
@@ -66,23 +68,50 @@ def _no_space(name: str, path: Path) -> str:
     return s
 
 
+def lammps_failure(msg: str, context: str, params: LammpsParams | None = None) -> LammpsError:
+    """The Python error for the LAMMPS error message ``msg`` (raised while doing ``context``)."""
+    msg = msg.strip()
+    m = _HALT.search(msg)
+    if m and params is not None:
+        value = float(m.group(2))
+        return OverlapGuardError(
+            f"LAMMPS stopped at step {m.group(1)}: an overlap of {value:.4g} diameters "
+            f"exceeds [lammps].max_overlap_fraction = {params.max_overlap_fraction:g} "
+            f"({params.source}). Stiffen the contact: lower [lammps].contact_time "
+            f"(now {params.contact_time:.4g}) or raise [lammps].stiffness (now "
+            f"{params.stiffness:.4g}); or lower the tap amplitude; or, if such overlaps "
+            f"are acceptable, raise max_overlap_fraction. LAMMPS said: {msg}")
+    return LammpsError(f"LAMMPS error in {context}: {msg}")
+
+
 def lammps_command(lmp, command: str, *, params: LammpsParams | None = None) -> None:
     """Run one LAMMPS command (or ``include``); LAMMPS errors become Python errors."""
     try:
         lmp.command(command)
     except Exception as exc:  # the wheel raises plain Exception carrying the LAMMPS message
-        msg = str(exc).strip()
-        m = _HALT.search(msg)
-        if m and params is not None:
-            value = float(m.group(2))
-            raise OverlapGuardError(
-                f"LAMMPS stopped at step {m.group(1)}: an overlap of {value:.4g} diameters "
-                f"exceeds [lammps].max_overlap_fraction = {params.max_overlap_fraction:g} "
-                f"({params.source}). Stiffen the contact: lower [lammps].contact_time "
-                f"(now {params.contact_time:.4g}) or raise [lammps].stiffness (now "
-                f"{params.stiffness:.4g}); or lower the tap amplitude; or, if such overlaps "
-                f"are acceptable, raise max_overlap_fraction. LAMMPS said: {msg}") from exc
-        raise LammpsError(f"LAMMPS error in `{command}`: {msg}") from exc
+        raise lammps_failure(str(exc), f"`{command}`", params) from exc
+
+
+def driver_variables(params: LammpsParams, *, restitution: float, gravity: float,
+                     layer_height: float) -> dict[str, str]:
+    """The LAMMPS variables ``bed.in`` needs (all but ``data_file``), as strings."""
+    p = params
+    return {
+        "inputs": _no_space("the template directory", inputs_dir()),
+        "contact_model": p.contact_model,
+        "stiffness": repr(float(p.stiffness)),
+        "restitution": repr(float(restitution)),
+        "gravity": repr(float(gravity)),
+        "dt": repr(p.timestep),
+        "integrator": p.integrator,
+        "skin": repr(p.neighbor_skin),
+        "layer_height": repr(float(layer_height)),
+        "max_overlap": repr(p.max_overlap_fraction),
+        "overlap_every": str(p.overlap_check_every),
+        "settle": p.settle,
+        "settle_ke": repr(p.settle_kinetic_energy),
+        "settle_every": str(max(1, round(p.settle_check_interval / p.timestep))),
+    }
 
 
 @dataclass(frozen=True)
@@ -119,23 +148,9 @@ class LammpsReplica:
         if self._lmp is not None:
             raise RuntimeError("this replica is already loaded")
         p = self.params
-        variables = {
-            "inputs": _no_space("the template directory", inputs_dir()),
-            "data_file": _no_space("the data file", Path(data_file).resolve()),
-            "contact_model": p.contact_model,
-            "stiffness": repr(p.stiffness),
-            "restitution": repr(self.restitution),
-            "gravity": repr(self.gravity),
-            "dt": repr(p.timestep),
-            "integrator": p.integrator,
-            "skin": repr(p.neighbor_skin),
-            "layer_height": repr(self.layer_height),
-            "max_overlap": repr(p.max_overlap_fraction),
-            "overlap_every": str(p.overlap_check_every),
-            "settle": p.settle,
-            "settle_ke": repr(p.settle_kinetic_energy),
-            "settle_every": str(max(1, round(p.settle_check_interval / p.timestep))),
-        }
+        variables = driver_variables(p, restitution=self.restitution, gravity=self.gravity,
+                                     layer_height=self.layer_height)
+        variables["data_file"] = _no_space("the data file", Path(data_file).resolve())
         if not Path(data_file).is_file():
             raise FileNotFoundError(f"LAMMPS data file {data_file} does not exist")
         self._lmp = open_lammps(log=self.log)

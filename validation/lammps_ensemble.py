@@ -60,13 +60,14 @@ class LammpsRunSummary:
     failures: list = field(default_factory=list)
 
 
-def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int) -> dict:
+def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int,
+                    source: str = "<lammps work unit scene>") -> dict:
     """One replica at one amplitude through LAMMPS; per-tap arrays and the EDMD tap-0 volume."""
     from edmd.ensemble import prepare_scene_bed
     from edmd.scene import Scene
 
     t0 = time.perf_counter()
-    scene = Scene.loads(scene_text, source="<lammps work unit scene>")
+    scene = Scene.loads(scene_text, source=source)
     setup = lammps_setup(scene)
     sim = prepare_scene_bed(scene, seed)
     with tempfile.TemporaryDirectory(prefix="tapsuite-lammps-") as d:
@@ -124,18 +125,45 @@ def _units(scene, completed):
         seed = replica_seed(scene.ensemble.seed, r)
         for a in scene.tapping.amplitudes:
             if not completed[a][r]:
-                yield (a, r), (text, a, r, int(seed))
+                yield (a, r), (text, a, r, int(seed), str(scene.source))
+
+
+def _partition_batches(scene, completed, partitions: int, workdir: Path):
+    """Units in batches of ``partitions`` worlds, run by ``mpirun``; yields (key, result, None)."""
+    from edmd.ensemble import prepare_scene_bed
+
+    from .lammps_partition import WorldSpec, run_partitioned
+
+    setup = lammps_setup(scene)
+    units = list(_units(scene, completed))
+    for i in range(0, len(units), partitions):
+        batch = units[i:i + partitions]
+        worlds, vol0 = [], []
+        for (a, r), (_, _, _, seed, _) in batch:
+            sim = prepare_scene_bed(scene, seed)
+            worlds.append(WorldSpec(export_bed(sim, workdir / f"A{a!r}-r{r}.data"), a))
+            vol0.append(float(sim.volume))
+        results = run_partitioned(worlds, params=setup.params, restitution=setup.restitution,
+                                  taps=setup.taps, interval=setup.interval,
+                                  layer_height=setup.layer_height, gravity=setup.gravity,
+                                  workdir=workdir / f"batch{i // partitions}")
+        for ((a, r), _), res, v0 in zip(batch, results, vol0):
+            res["edmd_volume0"] = v0
+            yield (a, r), res, None
 
 
 def run_lammps_ensemble(scene, output, *, executor=None, resume: bool = False,
                         force: bool = False, log: Callable = print,
-                        stop_after: int | None = None) -> LammpsRunSummary:
+                        stop_after: int | None = None,
+                        partitions: int | None = None) -> LammpsRunSummary:
     """Run every missing LAMMPS unit of ``scene`` into ``output``.
 
     The scene's LAMMPS leg is validated (and the timestep guard applied) before any work.
     An :class:`OverlapGuardError` in a unit stops the run (it concerns every unit); other
     unit errors are collected and raised as :class:`LammpsUnitsFailed` at the end.
     ``stop_after`` ends the run after that many new units, as an interruption would.
+    ``partitions`` = W runs the units W at a time as LAMMPS ``-partition`` worlds of one
+    ``mpirun -np W`` job (:mod:`validation.lammps_partition`) instead of on ``executor``.
     """
     from edmd.executors import SerialExecutor
 
@@ -149,7 +177,15 @@ def run_lammps_ensemble(scene, output, *, executor=None, resume: bool = False,
         before = int(sum(int(c.sum()) for c in completed.values()))
         summary = LammpsRunSummary(str(output), total, before)
         t0 = time.perf_counter()
-        for (a, r), res, err in executor.imap_unordered(run_lammps_unit, _units(scene, completed)):
+        tmp = None
+        if partitions:
+            if isinstance(partitions, bool) or not isinstance(partitions, int) or partitions < 1:
+                raise ValueError(f"partitions must be an integer >= 1, not {partitions!r}")
+            tmp = tempfile.TemporaryDirectory(prefix="tapsuite-partitions-")
+            results = _partition_batches(scene, completed, partitions, Path(tmp.name))
+        else:
+            results = executor.imap_unordered(run_lammps_unit, _units(scene, completed))
+        for (a, r), res, err in results:
             if err is not None:
                 if isinstance(err, (OverlapGuardError, LammpsSceneError)):
                     executor.close(cancel=True)
@@ -166,6 +202,8 @@ def run_lammps_ensemble(scene, output, *, executor=None, resume: bool = False,
             summary.wall_seconds = time.perf_counter() - t0
             if stop_after is not None and summary.units_run >= stop_after:
                 break
+        if tmp is not None:
+            tmp.cleanup()
         if summary.failures:
             raise LammpsUnitsFailed(
                 f"{len(summary.failures)} LAMMPS unit(s) failed; the other units are in {output}; "
