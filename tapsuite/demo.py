@@ -32,7 +32,7 @@ def find_scene(name: str = "demo.toml") -> Path:
 
 def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = None,
              scene_path: str | Path | None = None, force: bool = False, quiet: bool = False) -> dict:
-    from edmd.ensemble import run_ensemble, snapshot_dir_for
+    from edmd.ensemble import UnitsFailed, run_ensemble, snapshot_dir_for
     from edmd.executors import make_executor
     from edmd.scene import Scene
     from edmd.trajectory import run_trajectory
@@ -48,10 +48,17 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
     results = out / "results.h5"
     log(f"tapsuite demo: scene {scene.source} -> {out}/")
 
-    with make_executor(workers=workers) as ex:
-        ens = run_ensemble(scene, results, executor=ex, resume=not force, force=force, quiet=quiet, log=log,
-                           resume_hint=f"tapsuite demo -o {out}")
     outputs = {"results": str(results)}
+    with make_executor(workers=workers) as ex:
+        try:
+            ens = run_ensemble(scene, results, executor=ex, resume=results.exists() and not force, force=force,
+                               quiet=quiet,
+                               log=log, resume_hint=f"tapsuite demo -o {out}")
+            executor = ens.executor
+        except UnitsFailed as exc:  # the analysis works on the completed replicas; say what is missing
+            log(f"tapsuite demo: warning: {exc}")
+            outputs["failed units"] = str(len(exc.failures))
+            executor = ex.description
     for a in scene.trajectory_amplitudes():
         run_trajectory(scene, results, a, resume=True, quiet=quiet, log=log,
                        resume_hint=f"tapsuite demo -o {out}")
@@ -70,7 +77,7 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
         outputs["report"] = str(report_dir)
 
     wall = time.perf_counter() - t0
-    lines = [f"tapsuite demo finished in {wall:.0f} s ({ens.executor}). Outputs:"]
+    lines = [f"tapsuite demo finished in {wall:.0f} s ({executor}). Outputs:"]
     lines += [f"  {k:<10} {v}" for k, v in outputs.items()]
     (out / "OUTPUTS.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), flush=True)

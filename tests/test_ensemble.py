@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from analysis.store import StoreError, open_results
-from edmd.ensemble import (EnsembleError, OutputExistsError, run_ensemble, run_unit)
+import edmd.ensemble
+from edmd.ensemble import EnsembleError, OutputExistsError, UnitsFailed, run_ensemble, run_unit
 from edmd.executors import PoolExecutor, SerialExecutor
 from edmd.scene import Scene, SceneError
 
@@ -177,3 +178,24 @@ def test_stop_when_settled_stores_settle_times(tmp_path):
     r = open_results(tmp_path / "s.h5")
     t = r.extra(2.0, "settle_times")
     assert t.shape == (3, 3) and np.all(t[:, 0] == 0) and np.all((t[:, 1:] > 0) & (t[:, 1:] <= 5.0))
+
+
+def test_a_failing_unit_does_not_stop_the_others_and_resume_retries_it(reference, tmp_path, monkeypatch):
+    s = tiny()
+    out = tmp_path / "fail.h5"
+
+    def flaky(scene_text, amplitude, replica, seed, snapshot_every=0):
+        if (amplitude, replica) == (4.0, 1):
+            raise RuntimeError("engine trouble")
+        return run_unit(scene_text, amplitude, replica, seed, snapshot_every)
+
+    monkeypatch.setattr(edmd.ensemble, "run_unit", flaky)
+    with pytest.raises(UnitsFailed, match=r"1 of 6 units failed .*A=4 replica 1: RuntimeError: engine trouble") as info:
+        run_ensemble(s, out, quiet=True, log=lambda m: None)
+    assert info.value.failures == [(4.0, 1, "RuntimeError: engine trouble")]
+    r = open_results(out)
+    assert r.completed(2.0).all() and r.completed(4.0).tolist() == [True, False, True]
+    assert np.isnan(r.volumes(4.0)[1]).all()
+    monkeypatch.undo()
+    assert run_ensemble(s, out, resume=True, quiet=True, log=lambda m: None).units_run == 1
+    assert_same(arrays(out, s), arrays(reference, s))

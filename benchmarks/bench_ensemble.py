@@ -1,0 +1,132 @@
+"""Ensemble throughput: taps per second per worker, parallel efficiency, projected cost.
+
+    .venv/bin/python benchmarks/bench_ensemble.py [--json OUT.json] [--quick]
+
+For the demo scene and for the paper's N = 1000 bed it runs a small ensemble
+(``run_ensemble`` through the real executors and results store) with 1 and 2
+local worker processes and reports
+
+* taps/s per worker (wall clock, including preparation and file writes),
+* parallel efficiency  E = throughput(2 workers) / (2 x throughput(1 worker)),
+* the per-unit cost split: preparation seconds + seconds per tap (measured in
+  one process, no pool), and from it
+* the projected core-hours of ``scenes/paper.toml``:
+  n_A x replicas x (prep + taps x t_tap) + n_traj x trajectory_taps x t_tap.
+
+Per-tap cost depends on the amplitude (stronger taps fly higher, take more
+events to settle): the projection uses the mean over the scene's amplitudes
+sampled here. A timing, never a test; numbers go to docs/performance-ensemble.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from edmd.ensemble import prepare_scene_bed, run_ensemble, _tap_kwargs  # noqa: E402
+from edmd.executors import PoolExecutor  # noqa: E402
+from edmd.scene import Scene, replica_seed  # noqa: E402
+
+
+def unit_cost(scene: Scene, amplitudes, replicas: int, taps: int) -> dict:
+    """Preparation seconds and seconds per tap, measured in this process."""
+    from edmd.protocol import run_taps
+
+    prep, tap, events = [], [], []
+    for r in range(replicas):
+        t0 = time.perf_counter()
+        bed_seed = replica_seed(scene.ensemble.seed, r)
+        prepare_scene_bed(scene, bed_seed)
+        prep.append(time.perf_counter() - t0)
+        for a in amplitudes:
+            sim = prepare_scene_bed(scene, bed_seed)
+            t0 = time.perf_counter()
+            s = run_taps(sim, a, taps=taps, **_tap_kwargs(scene))
+            tap.append((time.perf_counter() - t0) / taps)
+            events.append(float(s.events[1:].mean()))
+    return {"prep_seconds": statistics.mean(prep), "seconds_per_tap": statistics.mean(tap),
+            "events_per_tap": statistics.mean(events), "events_per_second": statistics.mean(events) / statistics.mean(tap),
+            "samples": len(tap)}
+
+
+def throughput(scene: Scene, workers: int) -> dict:
+    with tempfile.TemporaryDirectory() as d, PoolExecutor(workers) as ex:
+        # warm the pool (spawn + imports) outside the timing
+        list(ex.imap_unordered(_noop, [(i, ()) for i in range(workers)]))
+        t0 = time.perf_counter()
+        s = run_ensemble(scene, Path(d) / "b.h5", executor=ex, quiet=True, log=lambda m: None)
+        wall = time.perf_counter() - t0
+    taps = s.taps
+    return {"workers": workers, "units": s.units_run, "taps": taps, "wall_seconds": wall,
+            "taps_per_second": taps / wall, "taps_per_second_per_worker": taps / wall / workers,
+            "events_per_second": s.events / wall}
+
+
+def _noop():
+    return None
+
+
+def bench(name: str, scene: Scene, *, replicas: int, taps: int, cost_replicas: int, cost_taps: int) -> dict:
+    small = dataclasses.replace(scene.with_overrides(replicas=replicas, taps=taps), trajectory=None, snapshots=None)
+    print(f"[{name}] N = {scene.system.n_particles}: {len(small.tapping.amplitudes)} amplitudes x "
+          f"{replicas} replicas x {taps} taps", flush=True)
+    runs = [throughput(small, w) for w in (1, 2)]
+    eff = runs[1]["taps_per_second"] / (2 * runs[0]["taps_per_second"])
+    cost = unit_cost(scene, scene.tapping.amplitudes[:: max(1, len(scene.tapping.amplitudes) // 2)],
+                     cost_replicas, cost_taps)
+    for r in runs:
+        print(f"  {r['workers']} worker(s): {r['taps_per_second_per_worker']:.3g} taps/s per worker "
+              f"({r['events_per_second']:.3g} events/s, {r['wall_seconds']:.1f} s)", flush=True)
+    print(f"  parallel efficiency (2 vs 1): {eff:.2f}; prep {cost['prep_seconds']:.3g} s, "
+          f"{cost['seconds_per_tap']:.3g} s/tap ({cost['events_per_tap']:.3g} events/tap)", flush=True)
+    return {"scene": name, "n_particles": scene.system.n_particles, "interval": scene.tapping.interval,
+            "runs": runs, "parallel_efficiency": eff, "unit_cost": cost}
+
+
+def project(scene: Scene, cost: dict) -> dict:
+    t = scene.tapping
+    unit = cost["prep_seconds"] + t.taps * cost["seconds_per_tap"]
+    ens = len(t.amplitudes) * scene.ensemble.replicas * unit
+    traj = len(scene.trajectory_amplitudes()) * (scene.trajectory.taps if scene.trajectory else 0) * cost["seconds_per_tap"]
+    return {"unit_seconds": unit, "ensemble_core_hours": ens / 3600, "trajectory_core_hours": traj / 3600,
+            "total_core_hours": (ens + traj) / 3600, "units": len(t.amplitudes) * scene.ensemble.replicas}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
+    args = ap.parse_args(argv)
+    demo = Scene.load(ROOT / "scenes" / "demo.toml")
+    paper = Scene.load(ROOT / "scenes" / "paper.toml")
+    q = args.quick
+    out = {"machine": {"python": platform.python_version(), "platform": platform.platform(),
+                       "cpus": os.cpu_count()}, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    out["demo"] = bench("demo", demo, replicas=4 if q else 12, taps=10 if q else 20, cost_replicas=2, cost_taps=5 if q else 10)
+    paper_small = paper.with_overrides(amplitudes=[6.0, 8.0])
+    out["paper_N1000"] = bench("paper N=1000", paper_small, replicas=1 if q else 2, taps=1 if q else 2,
+                               cost_replicas=1, cost_taps=1 if q else 2)
+    proj = project(paper, out["paper_N1000"]["unit_cost"])
+    out["paper_projection"] = proj
+    print(f"[projection] scenes/paper.toml: {proj['units']} units x {proj['unit_seconds']:.3g} s = "
+          f"{proj['ensemble_core_hours']:.3g} core-h ensemble + {proj['trajectory_core_hours']:.3g} core-h "
+          f"trajectories = {proj['total_core_hours']:.3g} core-hours", flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
