@@ -175,3 +175,19 @@ def test_lmp_command_runs_the_same_protocol(beds, tmp_path):
     # significant digits, hence the tolerance
     np.testing.assert_allclose(vols, ref.volumes, rtol=1e-14)
     np.testing.assert_allclose(ovl[1:], ref.max_overlap[1:], rtol=1e-14)
+
+
+def test_tap_selects_centres_strictly_below_the_layer_height(tmp_path):
+    from validation.lammps_data import write_data_file
+
+    # centres at 0.5, just below 1, exactly 1: the engine's rule z < h taps the first two
+    x = np.array([[0.5, 0.5, 0.5], [2.5, 0.5, np.nextafter(1.0, 0.0)], [4.5, 0.5, 1.0]])
+    path = write_data_file(tmp_path / "three.data", x, (6.0, 2.0))
+    p = validate_lammps_table({"contact_time": 1e-2}, source="t")
+    with LammpsReplica(p, restitution=0.8, layer_height=1.0).load(path) as rep:
+        r = rep.tap(2.0, 10 * p.timestep)
+        v = rep.velocities
+    assert r.tapped == 2
+    # the tapped spheres got +A (minus 10 steps of gravity), the other only gravity
+    np.testing.assert_allclose(v[:, 2], [2.0 - 10 * p.timestep, 2.0 - 10 * p.timestep,
+                                         -10 * p.timestep], rtol=0, atol=1e-12)

@@ -105,7 +105,9 @@ def driver_variables(params: LammpsParams, *, restitution: float, gravity: float
         "dt": repr(p.timestep),
         "integrator": p.integrator,
         "skin": repr(p.neighbor_skin),
-        "layer_height": repr(float(layer_height)),
+        # the region is closed (z <= zhi); the largest double below h makes it z < h exactly,
+        # the engine's definition
+        "layer_height": repr(float(np.nextafter(float(layer_height), -np.inf))),
         "max_overlap": repr(p.max_overlap_fraction),
         "overlap_every": str(p.overlap_check_every),
         "settle": p.settle,
