@@ -7,7 +7,7 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 # Bitwise reproducibility: no -ffast-math, no FMA contraction that would differ between builds.
-set(EDMD_FLAGS -O3 -ffp-contract=off)
+set(EDMD_FLAGS -O3 -ffp-contract=off -fno-math-errno)
 # The engine is linked statically into the module: hidden symbols let the hot calls inline
 # instead of going through the PLT.
 set(EDMD_LIB_FLAGS -fvisibility=hidden -fvisibility-inlines-hidden -fno-semantic-interposition)
