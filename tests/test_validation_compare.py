@@ -99,6 +99,10 @@ taps = 2
 [ensemble]
 replicas = 4
 seed = 11
+[snapshots]
+every = 1
+replicas = [0, 1]
+amplitudes = [1.0]
 [lammps]
 contact_time = 1e-2
 restitution = 0.8
@@ -112,3 +116,10 @@ restitution = 0.8
     assert len(rows) == 3 and all(np.isfinite(r["mean_phi_b"]) for r in rows)
     # the two engines are the same physics to within tens of percent on a 30-sphere bed
     assert all(abs(r["relative_difference_phi"]) < 0.3 for r in rows)
+    # structure from the snapshots both runners wrote beside their stores
+    st = res["structure"]["1.0"]
+    assert st["replicas"] == 2
+    # contact peak of g(r) near one diameter in both (soft spheres overlap slightly)
+    assert 0.95 <= st["first_peak_a"] <= 1.05 and 0.95 <= st["first_peak_b"] <= 1.05
+    assert (tmp_path / "cmp" / "structure_A1.0.png").is_file()
+    assert any("contact peaks" in v["claim"] for v in res["verdicts"])

@@ -16,7 +16,11 @@ both volume measures (the paper's V and the bulk Lx Ly 2<z>):
 and one verdict line per claim. :func:`write_comparison` writes JSON, Markdown, HTML and
 figures (overlaid histograms per amplitude, <phi>(A) of both engines).
 
-Structure from snapshots (g(r), phi(z)) is not part of this module yet.
+With snapshots (``<stem>.snapshots/`` beside each file, or given explicitly), the
+structure of the final snapshot frames of the replicas both engines dumped, per amplitude:
+g(r) through MDAnalysis ``InterRDF`` and the packing profile phi(z)
+(:mod:`validation.structure`), overlaid, with the contact-peak positions and the largest
+phi(z) difference; the verdict: the contact peaks agree within two bins.
 """
 
 from __future__ import annotations
@@ -83,8 +87,11 @@ class EngineComparison:
     """Compare two results files; the constructor stores, :meth:`run` computes."""
 
     def __init__(self, a, b, *, tail: int | None = None, alpha: float = 0.01,
-                 labels: tuple[str, str] | None = None):
+                 labels: tuple[str, str] | None = None, snapshots="auto"):
         self.a_path, self.b_path = Path(a), Path(b)
+        if snapshots == "auto":
+            snapshots = tuple(p.with_name(p.stem + ".snapshots") for p in (self.a_path, self.b_path))
+        self.snapshots = None if snapshots is None else tuple(Path(d) for d in snapshots)
         self.tail = tail
         self.alpha = alpha
         self.labels = labels
@@ -144,6 +151,15 @@ class EngineComparison:
                 rows.append(row)
                 hist[(a, m)] = (fa, fb)
         verdicts, spearman = self._verdicts(rows, amps, labels, paired)
+        structure = self._structure(amps)
+        for a, st in structure.items():
+            verdicts.append({
+                "claim": f"g(r) contact peaks of {labels[0]} and {labels[1]} coincide within two "
+                         f"bins (A = {a:g}, {st['replicas']} replica pairs)",
+                "holds": bool(abs(st["first_peak_a"] - st["first_peak_b"]) <= 2 * st["bin_width"] + 1e-12),
+                "detail": f"r = {st['first_peak_a']:.3f} vs {st['first_peak_b']:.3f}; "
+                          f"max |phi_a(z) - phi_b(z)| = {st['phi_max_difference']:.3g}",
+            })
         self.results = {
             "a": {"path": str(self.a_path), "engine": ra.engine, "engine_version": ra.engine_version,
                   "label": labels[0], "replicas": ra.replicas, "taps": ra.taps},
@@ -152,7 +168,10 @@ class EngineComparison:
             "n_particles": ra.n_particles, "amplitudes": amps, "tail_taps": tail,
             "taps_compared": [first, taps], "paired": paired, "alpha": self.alpha,
             "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
+            "structure": {repr(a): {k: v for k, v in st.items() if not k.startswith("_")}
+                          for a, st in structure.items()},
         }
+        self._structure_data = structure
         self._hist = hist
         return self
 
@@ -196,6 +215,50 @@ class EngineComparison:
                                "not at A = " + ", ".join(f"{a:g}" for a in off)),
                 })
         return verdicts, spearman
+
+    def _structure(self, amps) -> dict:
+        """Per amplitude with snapshots of common replicas in both directories."""
+        out: dict = {}
+        if self.snapshots is None or not all(d.is_dir() for d in self.snapshots):
+            return out
+        from .structure import structure
+
+        da, db = self.snapshots
+        for a in amps:
+            pat = f"A{float(a)!r}_r*.dump"
+            common = sorted({p.name for p in da.glob(pat)} & {p.name for p in db.glob(pat)})
+            if not common:
+                continue
+            sa = structure([da / n for n in common])
+            sb = structure([db / n for n in common])
+            k = min(len(sa.phi), len(sb.phi))
+            out[a] = {
+                "replicas": len(common), "bin_width": float(sa.r[1] - sa.r[0]),
+                "first_peak_a": sa.first_peak, "first_peak_b": sb.first_peak,
+                "phi_max_difference": float(np.max(np.abs(sa.phi[:k] - sb.phi[:k]))),
+                "_a": sa, "_b": sb,
+            }
+        return out
+
+    def plot_structure(self, amplitude: float):
+        import matplotlib
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        st = self._structure_data[amplitude]
+        la, lb = self.results["a"]["label"], self.results["b"]["label"]
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9.0, 3.4))
+        for key, lab in (("_a", la), ("_b", lb)):
+            ax1.plot(st[key].r, st[key].g, label=lab)
+            ax2.plot(st[key].phi, st[key].z, label=lab)
+        ax1.set_xlabel("r / a")
+        ax1.set_ylabel("g(r)")
+        ax1.set_title(f"A = {amplitude:g}")
+        ax2.set_xlabel("phi(z)")
+        ax2.set_ylabel("z / a")
+        ax1.legend()
+        fig.tight_layout()
+        return fig
 
     # ------------------------------------------------------------------ figures
     def plot_histograms(self, measure: str = "volume"):
@@ -247,9 +310,10 @@ _COLS = ("amplitude", "measure", "n_a", "n_b", "mean_phi_a", "se_phi_a", "mean_p
          "ks_distance", "ks_eps_star", "paired_phi_difference", "paired_phi_difference_se")
 
 
-def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.01) -> dict:
+def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.01,
+                     snapshots="auto") -> dict:
     """Compare results files ``a`` and ``b``; write comparison.{json,md,html} and figures."""
-    cmp = EngineComparison(a, b, tail=tail, alpha=alpha).run()
+    cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots).run()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {}
@@ -261,6 +325,13 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
             figs[f"{kind}_{m}"] = name
             import matplotlib.pyplot as plt
             plt.close(fig)
+    for amp in cmp._structure_data:
+        fig = cmp.plot_structure(amp)
+        name = f"structure_A{amp!r}.png"
+        fig.savefig(out / name, dpi=100)
+        figs[f"structure_A{amp!r}"] = name
+        import matplotlib.pyplot as plt
+        plt.close(fig)
     res = dict(cmp.results, figures=figs)
 
     def clean(o):

@@ -261,13 +261,19 @@ class LammpsTapSeries:
     tapped: np.ndarray           # int64 [taps+1], spheres tapped (0 at tap 0)
     initial_positions: np.ndarray  # (N, 3) positions LAMMPS read, ordered by atom ID
     meta: dict = field(default_factory=dict)  # engine, stiffness, timestep, ...
+    frames: list = field(default_factory=list)  # (tap, positions, velocities, box) when asked
 
 
 def run_lammps_taps(data_file: str | os.PathLike, amplitude: float, *, params: LammpsParams,
                     restitution: float, taps: int, interval: float, layer_height: float = 1.0,
                     gravity: float = 1.0, log: str | os.PathLike | None = None,
-                    progress: Callable[[int, TapResult], None] | None = None) -> LammpsTapSeries:
-    """Run ``taps`` taps of ``amplitude`` on the bed of ``data_file``; see the module doc."""
+                    progress: Callable[[int, TapResult], None] | None = None,
+                    snapshot_every: int = 0) -> LammpsTapSeries:
+    """Run ``taps`` taps of ``amplitude`` on the bed of ``data_file``; see the module doc.
+
+    ``snapshot_every`` = K > 0 keeps frames ``(tap, positions, velocities, box)`` at taps
+    0, K, 2K, ... and the last tap in ``series.frames`` (as the EDMD runner does).
+    """
     if isinstance(taps, bool) or not isinstance(taps, int) or taps < 0:
         raise ValueError(f"taps must be an integer >= 0, not {taps!r}")
     vols = np.full(taps + 1, np.nan)
@@ -279,12 +285,21 @@ def run_lammps_taps(data_file: str | os.PathLike, amplitude: float, *, params: L
     with LammpsReplica(params, restitution=restitution, gravity=gravity,
                        layer_height=layer_height, log=log).load(data_file) as rep:
         x0 = rep.positions
+        frames = []
+
+        def keep(i):
+            if snapshot_every > 0 and (i % snapshot_every == 0 or i == taps):
+                lx, ly = rep.box
+                frames.append((i, rep.positions, rep.velocities, (lx, ly, None)))
+
         vols[0], bulk[0], ke[0] = rep.measure()
         ovl[0] = rep.current_overlap()
+        keep(0)
         for i in range(1, taps + 1):
             r = rep.tap(amplitude, interval)
             vols[i], bulk[i], ke[i] = rep.measure()
             ovl[i], steps[i], tapped[i] = r.max_overlap, r.steps, r.tapped
+            keep(i)
             if progress is not None:
                 progress(i, r)
         meta = {
@@ -293,7 +308,7 @@ def run_lammps_taps(data_file: str | os.PathLike, amplitude: float, *, params: L
             "restitution": float(restitution), "gravity": float(gravity),
             "layer_height": float(layer_height), **params.to_dict(),
         }
-    return LammpsTapSeries(vols, bulk, ke, steps, ovl, tapped, x0, meta)
+    return LammpsTapSeries(vols, bulk, ke, steps, ovl, tapped, x0, meta, frames)
 
 
 def export_bed(sim, path: str | os.PathLike | None = None, *, with_velocities: bool = True) -> Path:

@@ -58,11 +58,15 @@ class LammpsRunSummary:
     taps: int = 0
     max_overlap: float = 0.0
     failures: list = field(default_factory=list)
+    snapshot_files: list = field(default_factory=list)
 
 
 def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int,
-                    source: str = "<lammps work unit scene>") -> dict:
-    """One replica at one amplitude through LAMMPS; per-tap arrays and the EDMD tap-0 volume."""
+                    source: str = "<lammps work unit scene>", snapshot_every: int = 0) -> dict:
+    """One replica at one amplitude through LAMMPS; per-tap arrays and the EDMD tap-0 volume.
+
+    ``snapshot_every`` > 0 adds ``frames`` as :func:`edmd.ensemble.run_unit` does.
+    """
     from edmd.ensemble import prepare_scene_bed
     from edmd.scene import Scene
 
@@ -75,8 +79,9 @@ def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int,
         s = run_lammps_taps(data, float(amplitude), params=setup.params,
                             restitution=setup.restitution, taps=setup.taps,
                             interval=setup.interval, layer_height=setup.layer_height,
-                            gravity=setup.gravity)
+                            gravity=setup.gravity, snapshot_every=snapshot_every)
     return {
+        "frames": s.frames,
         "volumes": s.volumes, "bulk_volumes": s.bulk_volumes,
         "kinetic_energy": s.kinetic_energy, "events": s.steps.astype(np.int64),
         "max_overlap": s.max_overlap, "tapped": s.tapped.astype(np.float64),
@@ -121,11 +126,14 @@ def _units(scene, completed):
     from edmd.scene import replica_seed
 
     text = scene.to_toml()
+    snap = scene.snapshots
+    snap_amps = set(scene.snapshot_amplitudes())
     for r in range(scene.ensemble.replicas):
         seed = replica_seed(scene.ensemble.seed, r)
         for a in scene.tapping.amplitudes:
             if not completed[a][r]:
-                yield (a, r), (text, a, r, int(seed), str(scene.source))
+                every = snap.every if (snap is not None and r in snap.replicas and a in snap_amps) else 0
+                yield (a, r), (text, a, r, int(seed), str(scene.source), every)
 
 
 def _partition_batches(scene, completed, partitions: int, workdir: Path):
@@ -139,7 +147,7 @@ def _partition_batches(scene, completed, partitions: int, workdir: Path):
     for i in range(0, len(units), partitions):
         batch = units[i:i + partitions]
         worlds, vol0 = [], []
-        for (a, r), (_, _, _, seed, _) in batch:
+        for (a, r), (_, _, _, seed, _, _) in batch:
             sim = prepare_scene_bed(scene, seed)
             worlds.append(WorldSpec(export_bed(sim, workdir / f"A{a!r}-r{r}.data"), a))
             vol0.append(float(sim.volume))
@@ -164,10 +172,15 @@ def run_lammps_ensemble(scene, output, *, executor=None, resume: bool = False,
     ``stop_after`` ends the run after that many new units, as an interruption would.
     ``partitions`` = W runs the units W at a time as LAMMPS ``-partition`` worlds of one
     ``mpirun -np W`` job (:mod:`validation.lammps_partition`) instead of on ``executor``.
+    Snapshots (the scene's ``[snapshots]``) go to ``<output stem>.snapshots/`` in the EDMD
+    runner's format and names; the partition mode writes none (it logs so).
     """
+    from edmd.ensemble import snapshot_dir_for
     from edmd.executors import SerialExecutor
+    from edmd.snapshots import bed_box, snapshot_path, write_dump
 
     lammps_setup(scene)  # scene errors before any work
+    snapdir = snapshot_dir_for(output)
     own = executor is None
     executor = executor or SerialExecutor()
     store, _ = open_lammps_store(scene, output, resume=resume, force=force, log=log)
@@ -181,6 +194,9 @@ def run_lammps_ensemble(scene, output, *, executor=None, resume: bool = False,
         if partitions:
             if isinstance(partitions, bool) or not isinstance(partitions, int) or partitions < 1:
                 raise ValueError(f"partitions must be an integer >= 1, not {partitions!r}")
+            if scene.snapshots is not None:
+                log("tapsuite: the -partition mode writes no snapshots; run without "
+                    "partitions for the [snapshots] of this scene")
             tmp = tempfile.TemporaryDirectory(prefix="tapsuite-partitions-")
             results = _partition_batches(scene, completed, partitions, Path(tmp.name))
         else:
@@ -194,6 +210,12 @@ def run_lammps_ensemble(scene, output, *, executor=None, resume: bool = False,
                 log(f"tapsuite: LAMMPS unit A={a:g} replica {r} failed: {type(err).__name__}: "
                     f"{str(err)[:300]}")
                 continue
+            frames = res.pop("frames", None)
+            if frames:
+                snapdir.mkdir(parents=True, exist_ok=True)
+                write_dump(snapshot_path(snapdir, a, r),
+                           [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
+                summary.snapshot_files.append(snapshot_path(snapdir, a, r))
             store.write_replica(a, r, **{k: res[k] for k in PER_TAP + EXTRA_PER_TAP})
             summary.units_run += 1
             summary.timesteps += int(np.sum(res["events"][1:]))

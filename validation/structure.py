@@ -1,0 +1,133 @@
+"""Structure of beds from snapshot dumps: g(r) through MDAnalysis, packing profiles phi(z).
+
+Snapshots are LAMMPS dump text files (``edmd.snapshots`` format, written by both engines:
+one file per replica, one frame per chosen tap).
+
+* :func:`radial_distribution`: g(r) with ``MDAnalysis.analysis.rdf.InterRDF``. The bed is
+  periodic in x and y only: the dump box is replaced by one whose z extent is the highest
+  frame top plus 2 r_max, so no pair is counted across the wall, and g(r) is then
+  normalised by the bed volume V = Lx Ly (max z + 1/2) (the paper's) instead of that box.
+  At large r the free surface and the wall lower g(r) below 1; both engines' beds share
+  that bias, so their g(r) compare.
+* :func:`packing_profile`: phi(z), the volume fraction of spheres in horizontal slabs,
+  from the exact sphere-slab intersection volumes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["StructureResult", "load_dump", "radial_distribution", "packing_profile",
+           "frame_positions"]
+
+
+def load_dump(path: str | os.PathLike, *, extra_height: float = 0.0):
+    """An MDAnalysis Universe of a dump file, its z extent widened by ``extra_height``."""
+    import MDAnalysis as mda
+    from MDAnalysis.transformations.boxdimensions import set_dimensions
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # MDAnalysis warns about missing masses/elements
+        # dt = 1: a frame's "time" is its tap index
+        u = mda.Universe(os.fspath(path), format="LAMMPSDUMP",
+                         lammps_coordinate_convention="unscaled", dt=1.0)
+    if extra_height:
+        top = max(float(ts.positions[:, 2].max()) for ts in u.trajectory) + 0.5
+        lx, ly = (float(x) for x in u.trajectory[0].dimensions[:2])
+        u.trajectory.add_transformations(set_dimensions([lx, ly, top + extra_height, 90, 90, 90]))
+    return u
+
+
+def frame_positions(path, frames=(-1,)) -> list[np.ndarray]:
+    """Positions (N, 3) of the chosen frames of a dump file."""
+    u = load_dump(path)
+    return [np.array(u.trajectory[i].positions, dtype=np.float64) for i in frames]
+
+
+@dataclass(frozen=True)
+class StructureResult:
+    r: np.ndarray          # bin centres
+    g: np.ndarray          # g(r), bed-volume normalised
+    z: np.ndarray          # slab centres
+    phi: np.ndarray        # phi(z)
+    frames: int
+
+    @property
+    def first_peak(self) -> float:
+        """Position of the contact peak: the g(r) maximum in 0.8 <= r <= 1.3."""
+        sel = (self.r >= 0.8) & (self.r <= 1.3)
+        return float(self.r[sel][int(np.argmax(self.g[sel]))])
+
+
+def radial_distribution(paths, *, frames=(-1,), r_max: float = 3.0, nbins: int = 150):
+    """(r, g) pooled over the chosen frames of every dump in ``paths``."""
+    from MDAnalysis.analysis.rdf import InterRDF
+
+    counts, r, weight = None, None, 0.0
+    for p in paths:
+        u = load_dump(p, extra_height=2.0 * r_max + 1.0)
+        n = len(u.atoms)
+        for i in frames:
+            idx = i % len(u.trajectory)
+            ts = u.trajectory[idx]
+            lx, ly, lz = (float(x) for x in ts.dimensions[:3])
+            v_bed = lx * ly * (float(ts.positions[:, 2].max()) + 0.5)
+            rdf = InterRDF(u.atoms, u.atoms, nbins=nbins, range=(0.0, r_max),
+                           exclusion_block=(1, 1), norm="rdf")
+            rdf.run(start=idx, stop=idx + 1)
+            g = rdf.results.rdf * (v_bed / (lx * ly * lz))
+            counts = g * n if counts is None else counts + g * n
+            weight += n
+            r = rdf.results.bins
+    if counts is None:
+        raise ValueError("no snapshot frames to analyse")
+    return np.asarray(r), counts / weight
+
+
+def _slab_volumes(z0: np.ndarray, edges: np.ndarray, radius: float = 0.5) -> np.ndarray:
+    """Volume of each sphere (centres z0) inside each slab [edges[k], edges[k+1]]."""
+    def cap(h):  # volume of the part of a sphere below height h above its bottom
+        h = np.clip(h, 0.0, 2 * radius)
+        return math.pi * h * h * (3 * radius - h) / 3.0
+
+    below = cap(edges[None, :] - (z0[:, None] - radius))   # (N, K+1)
+    return np.diff(below, axis=1).sum(axis=0)
+
+
+def packing_profile(paths, *, frames=(-1,), dz: float = 0.25, box=None):
+    """(z, phi(z)) averaged over the chosen frames of every dump in ``paths``."""
+    acc, nfr, edges = None, 0, None
+    for p in paths:
+        u = load_dump(p)
+        for i in frames:
+            ts = u.trajectory[i % len(u.trajectory)]
+            lx, ly = (float(x) for x in ts.dimensions[:2]) if box is None else box
+            z0 = np.asarray(ts.positions[:, 2], dtype=np.float64)
+            top = float(z0.max()) + 0.5
+            if edges is None or edges[-1] < top:
+                new = np.arange(0.0, top + dz, dz)
+                if acc is not None:
+                    acc = np.concatenate([acc, np.zeros(len(new) - len(edges))])
+                edges = new
+                if acc is None:
+                    acc = np.zeros(len(edges) - 1)
+            acc += _slab_volumes(z0, edges) / (lx * ly * dz)
+            nfr += 1
+    if acc is None:
+        raise ValueError("no snapshot frames to analyse")
+    return 0.5 * (edges[1:] + edges[:-1]), acc / nfr
+
+
+def structure(paths, *, frames=(-1,), r_max: float = 3.0, nbins: int = 150,
+              dz: float = 0.25) -> StructureResult:
+    """g(r) and phi(z) of the chosen frames of every dump in ``paths``."""
+    paths = [Path(p) for p in paths]
+    r, g = radial_distribution(paths, frames=frames, r_max=r_max, nbins=nbins)
+    z, phi = packing_profile(paths, frames=frames, dz=dz)
+    return StructureResult(r, g, z, phi, frames=len(paths) * len(frames))
