@@ -9,8 +9,9 @@ both volume measures (the paper's V and the bulk Lx Ly 2<z>):
 * relative differences of the means;
 * the KS distance between the engines' final-tap ensembles (independent replicas) with
   the 99 % critical value eps*(n1, n2) of :func:`analysis.ks.eps_star`;
-* when both files hold the same replica seeds (paired beds), the paired difference of
-  the per-replica means with its standard error;
+* for the replica seeds both files hold (the same prepared beds: paired replicas, e.g. a
+  LAMMPS leg run on the first replicas of an EDMD ensemble), the paired difference of the
+  per-replica means with its standard error;
 * across amplitudes, the Spearman rank correlation of the two <phi>(A) trends;
 
 and one verdict line per claim. :func:`write_comparison` writes JSON, Markdown, HTML and
@@ -115,7 +116,12 @@ class EngineComparison:
         if not 1 <= tail <= taps:
             raise ValueError(f"tail must lie in [1, {taps}], not {tail}")
         first = taps - tail + 1
-        paired = (ra.replicas == rb.replicas and np.array_equal(ra.seeds, rb.seeds))
+        common = sorted(set(ra.seeds.tolist()) & set(rb.seeds.tolist()))
+        ia = {int(x): i for i, x in enumerate(ra.seeds.tolist())}
+        ib = {int(x): i for i, x in enumerate(rb.seeds.tolist())}
+        pair_a = np.array([ia[int(x)] for x in common], dtype=np.int64)
+        pair_b = np.array([ib[int(x)] for x in common], dtype=np.int64)
+        paired = len(common) >= 2
         nv = ra.n_particles * math.pi / 6.0
         rows: list[MeasureComparison] = []
         hist: dict = {}
@@ -145,13 +151,13 @@ class EngineComparison:
                     phi_difference_sigma=abs(mpb - mpa) / comb if comb > 0 else math.nan,
                     ks_distance=float(d), ks_eps_star=eps)
                 if paired:
-                    diff = qb - qa
+                    diff = qb[pair_b] - qa[pair_a]
                     md, sd, nd = _mean_se(diff)
                     row.paired_n, row.paired_phi_difference, row.paired_phi_difference_se = nd, md, sd
                 rows.append(row)
                 hist[(a, m)] = (fa, fb)
         verdicts, spearman = self._verdicts(rows, amps, labels, paired)
-        structure = self._structure(amps)
+        structure = self._structure(amps, taps)
         for a, st in structure.items():
             verdicts.append({
                 "claim": f"g(r) contact peaks of {labels[0]} and {labels[1]} coincide within two "
@@ -166,7 +172,8 @@ class EngineComparison:
             "b": {"path": str(self.b_path), "engine": rb.engine, "engine_version": rb.engine_version,
                   "label": labels[1], "replicas": rb.replicas, "taps": rb.taps},
             "n_particles": ra.n_particles, "amplitudes": amps, "tail_taps": tail,
-            "taps_compared": [first, taps], "paired": paired, "alpha": self.alpha,
+            "taps_compared": [first, taps], "paired": paired,
+            "paired_replicas": len(common), "alpha": self.alpha,
             "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
             "structure": {repr(a): {k: v for k, v in st.items() if not k.startswith("_")}
                           for a, st in structure.items()},
@@ -216,8 +223,9 @@ class EngineComparison:
                 })
         return verdicts, spearman
 
-    def _structure(self, amps) -> dict:
-        """Per amplitude with snapshots of common replicas in both directories."""
+    def _structure(self, amps, tap: int) -> dict:
+        """Per amplitude with snapshots of common replicas in both directories, at the
+        last snapshot frame at or before ``tap`` (the last compared tap) in each file."""
         out: dict = {}
         if self.snapshots is None or not all(d.is_dir() for d in self.snapshots):
             return out
@@ -229,8 +237,8 @@ class EngineComparison:
             common = sorted({p.name for p in da.glob(pat)} & {p.name for p in db.glob(pat)})
             if not common:
                 continue
-            sa = structure([da / n for n in common])
-            sb = structure([db / n for n in common])
+            sa = structure([da / n for n in common], tap=tap)
+            sb = structure([db / n for n in common], tap=tap)
             k = min(len(sa.phi), len(sb.phi))
             out[a] = {
                 "replicas": len(common), "bin_width": float(sa.r[1] - sa.r[0]),

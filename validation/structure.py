@@ -65,16 +65,28 @@ class StructureResult:
         return float(self.r[sel][int(np.argmax(self.g[sel]))])
 
 
-def radial_distribution(paths, *, frames=(-1,), r_max: float = 3.0, nbins: int = 150):
-    """(r, g) pooled over the chosen frames of every dump in ``paths``."""
+def _frame_index(u, tap: int | None, default: int) -> int:
+    """The frame of tap ``tap`` (the last frame at or before it), or ``default``."""
+    if tap is None:
+        return default % len(u.trajectory)
+    steps = [int(ts.frame if ts.data.get("step") is None else ts.data["step"]) for ts in u.trajectory]
+    ok = [i for i, s in enumerate(steps) if s <= tap]
+    if not ok:
+        raise ValueError(f"no snapshot frame at or before tap {tap}")
+    return ok[-1]
+
+
+def radial_distribution(paths, *, frames=(-1,), r_max: float = 3.0, nbins: int = 150,
+                        tap: int | None = None):
+    """(r, g) pooled over the chosen frames (or the frame of ``tap``) of every dump."""
     from MDAnalysis.analysis.rdf import InterRDF
 
     counts, r, weight = None, None, 0.0
     for p in paths:
         u = load_dump(p, extra_height=2.0 * r_max + 1.0)
         n = len(u.atoms)
-        for i in frames:
-            idx = i % len(u.trajectory)
+        for i in (frames if tap is None else (None,)):
+            idx = _frame_index(u, tap, i if i is not None else -1)
             ts = u.trajectory[idx]
             lx, ly, lz = (float(x) for x in ts.dimensions[:3])
             v_bed = lx * ly * (float(ts.positions[:, 2].max()) + 0.5)
@@ -100,13 +112,13 @@ def _slab_volumes(z0: np.ndarray, edges: np.ndarray, radius: float = 0.5) -> np.
     return np.diff(below, axis=1).sum(axis=0)
 
 
-def packing_profile(paths, *, frames=(-1,), dz: float = 0.25, box=None):
-    """(z, phi(z)) averaged over the chosen frames of every dump in ``paths``."""
+def packing_profile(paths, *, frames=(-1,), dz: float = 0.25, box=None, tap: int | None = None):
+    """(z, phi(z)) averaged over the chosen frames (or the frame of ``tap``) of every dump."""
     acc, nfr, edges = None, 0, None
     for p in paths:
         u = load_dump(p)
-        for i in frames:
-            ts = u.trajectory[i % len(u.trajectory)]
+        for i in (frames if tap is None else (None,)):
+            ts = u.trajectory[_frame_index(u, tap, i if i is not None else -1)]
             lx, ly = (float(x) for x in ts.dimensions[:2]) if box is None else box
             z0 = np.asarray(ts.positions[:, 2], dtype=np.float64)
             top = float(z0.max()) + 0.5
@@ -125,9 +137,9 @@ def packing_profile(paths, *, frames=(-1,), dz: float = 0.25, box=None):
 
 
 def structure(paths, *, frames=(-1,), r_max: float = 3.0, nbins: int = 150,
-              dz: float = 0.25) -> StructureResult:
-    """g(r) and phi(z) of the chosen frames of every dump in ``paths``."""
+              dz: float = 0.25, tap: int | None = None) -> StructureResult:
+    """g(r) and phi(z) of the chosen frames (or the frame of ``tap``) of every dump."""
     paths = [Path(p) for p in paths]
-    r, g = radial_distribution(paths, frames=frames, r_max=r_max, nbins=nbins)
-    z, phi = packing_profile(paths, frames=frames, dz=dz)
-    return StructureResult(r, g, z, phi, frames=len(paths) * len(frames))
+    r, g = radial_distribution(paths, frames=frames, r_max=r_max, nbins=nbins, tap=tap)
+    z, phi = packing_profile(paths, frames=frames, dz=dz, tap=tap)
+    return StructureResult(r, g, z, phi, frames=len(paths) * (1 if tap is not None else len(frames)))
