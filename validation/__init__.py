@@ -10,6 +10,13 @@ Modules:
 * :mod:`validation.lammps_data` -- LAMMPS data files from prepared beds.
 * :mod:`validation.lammps_engine` -- one replica through LAMMPS (:func:`run_lammps_taps`).
 * :mod:`validation.calibration` -- restitution and bounce-height calibration.
+* :mod:`validation.lammps_ensemble` -- the LAMMPS ensemble into the results store
+  (executors of :mod:`edmd.executors`, or ``-partition`` worlds of
+  :mod:`validation.lammps_partition`), resumable.
+* :mod:`validation.compare` -- engine-vs-engine report; :mod:`validation.structure` --
+  g(r) (MDAnalysis) and phi(z) from snapshots.
+* :mod:`validation.sweep` -- the measured speed/accuracy grid and its Pareto front.
+* :mod:`validation.demo` -- the demo's LAMMPS leg.
 
 Importing this package does not load LAMMPS; opening the first instance does.
 """
