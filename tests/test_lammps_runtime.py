@@ -79,3 +79,20 @@ def test_error_during_a_run_surfaces_and_does_not_hang(tmp_path):
 
 def test_lmp_console_script_is_there():
     assert lmp_executable() is not None
+
+
+def test_missing_lammps_module_is_a_clear_import_error(monkeypatch):
+    import importlib
+
+    from validation import lammps_runtime
+
+    real = importlib.import_module
+
+    def fake(name, *a, **k):
+        if name == "lammps":
+            raise ImportError("No module named 'lammps'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(lammps_runtime.importlib, "import_module", fake)
+    with pytest.raises(lammps_runtime.LammpsUnavailableError, match=r"tapsuite\[lammps\]"):
+        lammps_runtime.open_lammps()
