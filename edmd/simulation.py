@@ -9,6 +9,13 @@ import numpy as np
 from . import _core
 from .restitution import Restitution
 
+#: Neighbour-list skins chosen when none is given (benchmarks/bench_engine.py, callgrind counts in
+#: docs/performance.md): the settled bed costs half the instructions with lists of skin 0.25;
+#: a dense bulk fluid (phi > 0.35) ~40 % fewer with 0.3; a dilute fluid is cheaper on cells.
+BED_SKIN = 0.25
+DENSE_BULK_SKIN = 0.3
+DENSE_BULK_PHI = 0.35
+
 #: Default cap on events in one advance: far above any healthy interval, low enough to stop a
 #: collapse within minutes rather than never.
 DEFAULT_EVENT_CAP = 2_000_000_000
@@ -66,7 +73,7 @@ class Simulation:
     def __init__(self, positions, velocities, box, *, wall: bool = False, gravity: float = 0.0,
                  restitution: Restitution | None = None, time: float = 0.0,
                  last_collision=None, event_cap: int | None = None, all_pairs: bool = False,
-                 check_overlaps: bool = True):
+                 neighbour_skin: float | None = None, check_overlaps: bool = True):
         restitution = restitution if restitution is not None else Restitution.elastic()
         if not isinstance(restitution, Restitution):
             raise TypeError(f"restitution must be an edmd.Restitution, got {type(restitution).__name__}")
@@ -87,6 +94,11 @@ class Simulation:
                                  "overlap its own periodic image")
         if not math.isfinite(gravity) or gravity < 0:
             raise ValueError(f"gravity must be >= 0, got {gravity!r}")
+        if neighbour_skin is None:
+            dense = not wall and n * math.pi / 6 / (lx * ly * lz) > DENSE_BULK_PHI
+            neighbour_skin = BED_SKIN if wall else DENSE_BULK_SKIN if dense else 0.0
+        if not math.isfinite(neighbour_skin) or not 0 <= neighbour_skin <= 1:
+            raise ValueError(f"neighbour_skin must be in [0, 1] diameters, got {neighbour_skin!r}")
         if gravity > 0 and not wall:
             raise ValueError("gravity needs the wall (wall=True): a periodic z with gravity has no ground")
         if wall:
@@ -110,7 +122,9 @@ class Simulation:
             raise ValueError(f"event_cap must be >= 1, got {event_cap!r}")
         self._core = _core.Engine(pos, vel, lx=lx, ly=ly, lz=lz if lz is not None else 0.0, wall=wall,
                                   gravity=gravity, time=float(time), last_collision=last,
-                                  all_pairs=all_pairs, **restitution.core_args())
+                                  all_pairs=all_pairs, skin=float(neighbour_skin),
+                                  **restitution.core_args())
+        self._skin = float(neighbour_skin)
         self._cache: dict = {}
 
     # ---- construction from / to state ----
@@ -121,10 +135,11 @@ class Simulation:
 
     @classmethod
     def from_state(cls, state: Mapping, *, box, wall: bool, gravity: float, restitution: Restitution,
-                   event_cap: int | None = None) -> "Simulation":
+                   event_cap: int | None = None, neighbour_skin: float | None = None) -> "Simulation":
         return cls(state["positions"], state["velocities"], box, wall=wall, gravity=gravity,
                    restitution=restitution, time=float(np.asarray(state["time"])),
-                   last_collision=state.get("last_collision"), event_cap=event_cap, check_overlaps=False)
+                   last_collision=state.get("last_collision"), event_cap=event_cap,
+                   neighbour_skin=neighbour_skin, check_overlaps=False)
 
     # ---- dynamics ----
     def advance(self, dt: float) -> int:
@@ -181,6 +196,11 @@ class Simulation:
     @property
     def gravity(self) -> float:
         return self._gravity
+
+    @property
+    def neighbour_skin(self) -> float:
+        """0: cell stencil; > 0: neighbour lists with this skin (if the box is large enough)."""
+        return self._skin if self._core.neighbour_lists else 0.0
 
     @property
     def restitution(self) -> Restitution:

@@ -30,22 +30,24 @@ def test_pressure_matches_carnahan_starling(phi):
     assert abs(mean - cs) < max(0.01 * cs, 3 * sem), (phi, mean, sem, cs)
 
 
-def small_bed(n: int, seed: int, restitution: Restitution, all_pairs: bool) -> Simulation:
+def small_bed(n: int, seed: int, restitution: Restitution, all_pairs: bool, skin=None) -> Simulation:
     fluid = bulk_fluid(n, 0.2, seed=seed, equilibration_collisions_per_particle=20)
     pos = np.array(fluid.positions)
     pos[:, 2] += 0.5
     lx, ly, _ = fluid.box
     # keep the fluid's velocities so the bed starts with flights, bounces and collisions
     return Simulation(pos, fluid.velocities, (lx, ly, None), wall=True, gravity=1.0,
-                      restitution=restitution, all_pairs=all_pairs)
+                      restitution=restitution, all_pairs=all_pairs, neighbour_skin=skin)
 
 
+@pytest.mark.parametrize("skin", [0.0, 0.25], ids=["cells", "neighbour-lists"])
 @pytest.mark.parametrize("n,law", [(64, Restitution("power", e0=0.6, u0=1.0, p=2.0)),
                                    (50, Restitution.elastic())])
-def test_cell_list_matches_all_pairs_reference(n, law):
+def test_cell_list_matches_all_pairs_reference(n, law, skin):
     logs = []
     for all_pairs in (False, True):
-        sim = small_bed(n, 5, law, all_pairs)
+        sim = small_bed(n, 5, law, all_pairs, skin=skin)
+        assert sim.neighbour_skin == (0.0 if all_pairs else skin)
         sim.record_events(10_000)
         while len(sim.event_log()[0]) < 10_000:
             sim.advance(5.0)

@@ -37,16 +37,18 @@ NB_MODULE(_core, m) {
         .def("__init__",
              [](Engine* self, In3 pos, In3 vel, double lx, double ly, double lz, bool wall, double g,
                 int law, double e, double u_c, double u0, double p, double t_c, double time,
-                In1 last_collision, bool all_pairs) {
+                In1 last_collision, bool all_pairs, double skin) {
                  edmd::Restitution r;
                  r.law = static_cast<edmd::Law>(law);
                  r.e = e; r.u_c = u_c; r.u0 = u0; r.p = p; r.t_c = t_c;
                  edmd::Box box{lx, ly, lz, wall};
                  new (self) Engine(pos.shape(0), pos.data(), vel.data(), box, g, r, time,
-                                   last_collision.shape(0) ? last_collision.data() : nullptr, all_pairs);
+                                   last_collision.shape(0) ? last_collision.data() : nullptr, all_pairs,
+                                   skin);
              },
              "positions"_a, "velocities"_a, "lx"_a, "ly"_a, "lz"_a, "wall"_a, "gravity"_a, "law"_a,
-             "e"_a, "u_c"_a, "u0"_a, "p"_a, "t_c"_a, "time"_a, "last_collision"_a, "all_pairs"_a)
+             "e"_a, "u_c"_a, "u0"_a, "p"_a, "t_c"_a, "time"_a, "last_collision"_a, "all_pairs"_a,
+             "skin"_a = 0.0)
         .def("advance", &Engine::advance, "dt"_a, "cap"_a, nb::call_guard<nb::gil_scoped_release>())
         .def("advance_collisions", &Engine::advance_collisions, "n_pair"_a, "cap"_a,
              nb::call_guard<nb::gil_scoped_release>())
@@ -61,6 +63,7 @@ NB_MODULE(_core, m) {
         .def_prop_ro("virial", &Engine::virial)
         .def_prop_ro("virial_time", &Engine::virial_time)
         .def_prop_ro("cells_z", &Engine::cells_z)
+        .def_prop_ro("neighbour_lists", &Engine::neighbour_lists)
         .def("reset_virial", &Engine::reset_virial)
         .def("counts", [](const Engine& e) {
             const auto& c = e.counts();

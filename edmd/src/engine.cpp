@@ -61,9 +61,16 @@ std::string Restitution::describe() const {
 }
 
 Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, double gravity,
-               Restitution law, double time, const double* last_collision, bool all_pairs)
+               Restitution law, double time, const double* last_collision, bool all_pairs,
+               double skin)
     : n_(n), p_(n), last_collision_(n, -kInf), box_(box), g_(gravity), law_(law), time_(time),
       all_pairs_(all_pairs), recent_(kRecent, -1) {
+    nl_ = skin > 0.0 && !all_pairs;
+    skin_ = nl_ ? skin : 0.0;
+    // a ball of radius skin/2 bounds straight flights; under gravity the exit from a ball is a
+    // quartic, so a cube inscribed in that ball (half-width skin / (2 sqrt 3)) is used instead
+    half_ = skin_ / (2.0 * std::sqrt(3.0));
+    reach2_ = (1.0 + skin_) * (1.0 + skin_);
     for (std::size_t i = 0; i < n; ++i) {
         p_[i] = {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2],
                  vel[3 * i], vel[3 * i + 1], vel[3 * i + 2], time};
@@ -88,16 +95,28 @@ Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, dou
 }
 
 void Engine::setup_grid() {
-    auto ncells = [](double l) {
-        int c = static_cast<int>(std::floor(l / kCellMin));
+    double wmin = kCellMin * (1.0 + skin_);
+    auto ncells = [wmin](double l) {
+        int c = static_cast<int>(std::floor(l / wmin));
         return c < 3 ? 1 : c;  // fewer than 3 cells would alias the 27-cell stencil
     };
+    if (nl_ && (ncells(box_.lx) < 3 || ncells(box_.ly) < 3 || (!box_.wall && ncells(box_.lz) < 3))) {
+        nl_ = false;  // a box this small gains nothing from lists: use the cell stencil
+        skin_ = half_ = 0.0;
+        reach2_ = 1.0;
+        wmin = kCellMin;
+    }
+    if (nl_) {
+        cx_.assign(n_, 0.0); cy_.assign(n_, 0.0); cz_.assign(n_, 0.0);
+        nbr_.assign(n_, {});
+        mark_.assign(n_, 0);
+    }
     ncx_ = all_pairs_ ? 1 : ncells(box_.lx);
     ncy_ = all_pairs_ ? 1 : ncells(box_.ly);
     wx_ = box_.lx / ncx_;
     wy_ = box_.ly / ncy_;
     if (box_.wall) {
-        wz_ = kCellMin;
+        wz_ = wmin;
         double top = 0.0;
         for (const auto& q : p_) top = std::max(top, q.z);
         ncz_ = all_pairs_ ? 1 : static_cast<int>(top / wz_) + 2;
@@ -157,8 +176,51 @@ void Engine::sync_all(double t) {
     time_ = t;
 }
 
+void Engine::place_centre(int i, double x, double y, double z) {
+    cx_[i] = x; cy_[i] = y; cz_[i] = z;
+    // cells index the wrapped centre; the centre itself stays in the sphere's own frame
+    kx_[i] = std::min(ncx_ - 1, static_cast<int>(wrap(x, box_.lx) / wx_));
+    ky_[i] = std::min(ncy_ - 1, static_cast<int>(wrap(y, box_.ly) / wy_));
+    if (box_.wall) {
+        int kz = std::max(0, static_cast<int>(z / wz_));
+        if (kz >= ncz_) grow_z(kz + 2);
+        kz_[i] = kz;
+    } else {
+        kz_[i] = std::min(ncz_ - 1, static_cast<int>(wrap(z, box_.lz) / wz_));
+    }
+    cell_insert(i);
+}
+
+void Engine::build_list(int i, std::vector<int>& out) {
+    out.clear();
+    int xs[3], ys[3], zs[3], nx, ny, nz;
+    stencil(i, xs, nx, ys, ny, zs, nz);
+    for (int a = 0; a < nz; ++a)
+        for (int b = 0; b < ny; ++b)
+            for (int c = 0; c < nx; ++c)
+                for (int j = cell_head_[cell_index(xs[c], ys[b], zs[a])]; j >= 0; j = next_[j]) {
+                    if (j == i) continue;
+                    double dx = cx_[j] - cx_[i], dy = cy_[j] - cy_[i], dz = cz_[j] - cz_[i];
+                    dx -= box_.lx * round_nearest(dx * inv_lx_);
+                    dy -= box_.ly * round_nearest(dy * inv_ly_);
+                    if (!box_.wall) dz -= box_.lz * round_nearest(dz * inv_lz_);
+                    if (dx * dx + dy * dy + dz * dz <= reach2_) out.push_back(j);
+                }
+}
+
 void Engine::rebuild() {
     std::fill(cell_head_.begin(), cell_head_.end(), -1);
+    if (nl_) {
+        for (std::size_t u = 0; u < n_; ++u) {
+            const Particle& q = p_[u];
+            place_centre(static_cast<int>(u), q.x, q.y, q.z);
+        }
+        for (std::size_t u = 0; u < n_; ++u) build_list(static_cast<int>(u), nbr_[u]);
+        for (std::size_t u = 0; u < n_; ++u) heap_[u] = static_cast<int>(u), heap_pos_[u] = static_cast<int>(u);
+        for (std::size_t u = 0; u < n_; ++u) ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0}, key_[u] = kInf;
+        for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
+        return;
+    }
     for (std::size_t u = 0; u < n_; ++u) {
         int i = static_cast<int>(u);
         const Particle& q = p_[i];
@@ -256,6 +318,41 @@ void Engine::cell_event(int i, Event& best) const {
     double z = g_ != 0.0 ? q.z + (q.vz - 0.5 * g_ * dt) * dt : q.z + q.vz * dt;
     double vz = q.vz - g_ * dt;
     // with a single cell along an axis the crossing (every box length) only re-predicts
+    if (nl_ && g_ == 0.0) {  // straight flight: leaving the ball of radius skin/2 round the centre
+        double dx = x - cx_[i], dy = y - cy_[i], dz = z - cz_[i];
+        double v2 = q.vx * q.vx + q.vy * q.vy + q.vz * q.vz;
+        if (v2 == 0.0) return;
+        double b = dx * q.vx + dy * q.vy + dz * q.vz;
+        double c = dx * dx + dy * dy + dz * dz - 0.25 * skin_ * skin_;
+        if (c > 0.0) c = 0.0;  // a few ulps outside by rounding: leaving now
+        double s = std::sqrt(b * b - v2 * c);
+        double tau = b > 0.0 ? -c / (b + s) : (s - b) / v2;
+        double t = time_ + std::max(0.0, tau);
+        if (t < best.t) best = Event{t, -1, 0, kCell, 1};
+        return;
+    }
+    if (nl_) {  // parabolic flight: leaving the cube of half-width skin/(2 sqrt 3) round the centre
+        double tau = kInf;
+        auto lin = [&](double x, double v, double c) {
+            if (v > 0.0) tau = std::min(tau, (c + half_ - x) / v);
+            else if (v < 0.0) tau = std::min(tau, (c - half_ - x) / v);
+        };
+        lin(x, q.vx, cx_[i]);
+        lin(y, q.vy, cy_[i]);
+        if (g_ != 0.0) {
+            double hi = cz_[i] + half_, lo = cz_[i] - half_;
+            double d = hi - z, disc = vz * vz - 2.0 * g_ * d;
+            if (vz > 0.0 && disc >= 0.0) tau = std::min(tau, 2.0 * d / (vz + std::sqrt(disc)));
+            else tau = std::min(tau, descending_root(z - lo, vz, g_));
+        } else {
+            lin(z, vz, cz_[i]);
+        }
+        if (tau < kInf) {
+            double t = time_ + std::max(0.0, tau);
+            if (t < best.t) best = Event{t, -1, 0, kCell, 1};
+        }
+        return;
+    }
     auto linear = [&](double x, double v, int k, int image, double w, double l, int, int axis) {
         if (v == 0.0) return;
         double lo = k * w + image * l;
@@ -329,6 +426,8 @@ void Engine::predict(int i) {
     if (all_pairs_) {
         for (std::size_t j = 0; j < n_; ++j)
             if (static_cast<int>(j) != i) pair_event(i, static_cast<int>(j), best);
+    } else if (nl_) {
+        for (int j : nbr_[i]) pair_event(i, j, best);
     } else {
         int xs[3], ys[3], zs[3], nx, ny, nz;
         stencil(i, xs, nx, ys, ny, zs, nz);
@@ -394,7 +493,34 @@ void Engine::do_wall(int i, double t) {
     predict(i);
 }
 
+void Engine::do_exit(int i) {
+    const Particle& q = p_[i];
+    double dt = time_ - q.t;
+    double z = g_ != 0.0 ? q.z + (q.vz - 0.5 * g_ * dt) * dt : q.z + q.vz * dt;
+    cell_remove(i);
+    place_centre(i, q.x + q.vx * dt, q.y + q.vy * dt, z);
+    // new list; keep the relation symmetric: j lists i exactly when i lists j
+    std::vector<int> fresh;
+    build_list(i, fresh);
+    std::vector<int>& old = nbr_[i];
+    ++epoch_;
+    for (int j : fresh) mark_[j] = epoch_;
+    for (int k : old)
+        if (mark_[k] != epoch_) {
+            auto& lk = nbr_[k];
+            lk.erase(std::find(lk.begin(), lk.end(), i));
+        }
+    ++epoch_;
+    for (int k : old) mark_[k] = epoch_;
+    for (int j : fresh)
+        if (mark_[j] != epoch_) nbr_[j].push_back(i);
+    old.swap(fresh);
+    ++counts_.cell;
+    predict(i);
+}
+
 void Engine::do_cell(int i, int dir) {
+    if (nl_) return do_exit(i);
     cell_remove(i);
     int axis = std::abs(dir) - 1;
     int step = dir > 0 ? 1 : -1;

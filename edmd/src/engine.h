@@ -68,8 +68,12 @@ struct Counts {
 class Engine {
 public:
     // pos, vel: n x 3 row-major. last_collision may be null (all -inf).
+    // skin > 0: neighbour lists of spheres whose list centres lie within 1 + skin, valid while
+    // each sphere stays inside a cube of half-width skin / (2 sqrt 3) around its centre
+    // (after Smallenburg 2022); skin = 0: the 27-cell stencil around the sphere's own cell.
     Engine(std::size_t n, const double* pos, const double* vel, Box box, double gravity,
-           Restitution law, double time, const double* last_collision, bool all_pairs);
+           Restitution law, double time, const double* last_collision, bool all_pairs,
+           double skin = 0.0);
 
     // Advance the system to time() + dt; returns the number of events processed.
     std::uint64_t advance(double dt, std::uint64_t cap);
@@ -97,6 +101,7 @@ public:
     double virial_time() const { return time_ - virial_t0_; }
     void reset_virial() { virial_ = 0.0; virial_t0_ = time_; }
     std::size_t cells_z() const { return ncz_; }
+    bool neighbour_lists() const { return nl_; }
 
     void record_events(std::size_t max_records) { log_max_ = max_records; log_.clear(); }
     const std::vector<EventRecord>& event_log() const { return log_; }
@@ -127,6 +132,14 @@ private:
     double inv_lx_ = 1, inv_ly_ = 1, inv_lz_ = 1;
     std::vector<int> heap_, heap_pos_;
 
+    // neighbour lists (nl_): list centres, the cells index the centres instead of the spheres
+    bool nl_ = false;
+    double skin_ = 0.0, half_ = 0.0, reach2_ = 1.0;
+    std::vector<double> cx_, cy_, cz_;
+    std::vector<std::vector<int>> nbr_;
+    std::vector<std::uint32_t> mark_;
+    std::uint32_t epoch_ = 0;
+
     // diagnostics
     Counts counts_;
     double max_overlap_ = 0.0;
@@ -156,6 +169,9 @@ private:
     void do_pair(int i, int j, double t);
     void do_wall(int i, double t);
     void do_cell(int i, int axis);
+    void do_exit(int i);
+    void place_centre(int i, double x, double y, double z);
+    void build_list(int i, std::vector<int>& out);
     bool step(double t_end, bool& was_pair);  // false when the next event is beyond t_end
     [[noreturn]] void collapse(std::uint64_t events, double t_target, bool frozen) const;
     void note(std::int32_t i, std::int32_t j);
