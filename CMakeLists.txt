@@ -33,4 +33,6 @@ if(SKBUILD)
   target_link_libraries(_core PRIVATE edmd_engine)
   target_compile_options(_core PRIVATE ${EDMD_FLAGS})
   install(TARGETS _core LIBRARY DESTINATION edmd)
+  # LAMMPS input templates are data the validation package reads at run time
+  install(DIRECTORY lammps_inputs/ DESTINATION validation/lammps_inputs)
 endif()
