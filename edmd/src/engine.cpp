@@ -246,17 +246,33 @@ void Engine::rebuild() {
 void Engine::pair_event(int i, int j, Event& best) const {
     const Particle& a = p_[i];
     const Particle& b = p_[j];
-    double tr = std::max(a.t, b.t);
-    double da = tr - a.t, db = tr - b.t;
-    double dx = (b.x + b.vx * db) - (a.x + a.vx * da);
-    double dy = (b.y + b.vy * db) - (a.y + a.vy * da);
-    double dz, dvz;
-    if (g_ != 0.0) {
-        dz = (b.z + (b.vz - 0.5 * g_ * db) * db) - (a.z + (a.vz - 0.5 * g_ * da) * da);
-        dvz = (b.vz - g_ * db) - (a.vz - g_ * da);
+    // Both states are carried to the later clock; the fresher sphere needs no flight, and
+    // x + v * 0 == x exactly, so splitting the cases changes no bit of the result.
+    double tr, dx, dy, dz, dvz;
+    if (b.t <= a.t) {
+        tr = a.t;
+        double db = a.t - b.t;
+        dx = (b.x + b.vx * db) - a.x;
+        dy = (b.y + b.vy * db) - a.y;
+        if (g_ != 0.0) {
+            dz = (b.z + (b.vz - 0.5 * g_ * db) * db) - a.z;
+            dvz = (b.vz - g_ * db) - a.vz;
+        } else {
+            dz = (b.z + b.vz * db) - a.z;
+            dvz = b.vz - a.vz;
+        }
     } else {
-        dz = (b.z + b.vz * db) - (a.z + a.vz * da);
-        dvz = b.vz - a.vz;
+        tr = b.t;
+        double da = b.t - a.t;
+        dx = b.x - (a.x + a.vx * da);
+        dy = b.y - (a.y + a.vy * da);
+        if (g_ != 0.0) {
+            dz = b.z - (a.z + (a.vz - 0.5 * g_ * da) * da);
+            dvz = b.vz - (a.vz - g_ * da);
+        } else {
+            dz = b.z - (a.z + a.vz * da);
+            dvz = b.vz - a.vz;
+        }
     }
     double dvx = b.vx - a.vx, dvy = b.vy - a.vy;
     // The image is the nearest one now (not at tr: the states may be old and the spheres
@@ -265,11 +281,10 @@ void Engine::pair_event(int i, int j, Event& best) const {
     // the all-pairs reference) a crossing event every box length re-predicts, and the
     // images within two box lengths cover every approach until then.
     double tn = std::max(tr, time_) - tr;
-    int mx = static_cast<int>(round_nearest((dx + dvx * tn) * inv_lx_));
-    int my = static_cast<int>(round_nearest((dy + dvy * tn) * inv_ly_));
-    int mz = box_.wall ? 0 : static_cast<int>(round_nearest((dz + dvz * tn) * inv_lz_));
+    double mx = round_nearest((dx + dvx * tn) * inv_lx_);
+    double my = round_nearest((dy + dvy * tn) * inv_ly_);
+    double mz = box_.wall ? 0.0 : round_nearest((dz + dvz * tn) * inv_lz_);
     int rx = ncx_ >= 3 ? 0 : 2, ry = ncy_ >= 3 ? 0 : 2, rz = (box_.wall || ncz_ >= 3) ? 0 : 2;
-    double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
     auto image = [&](double ex, double ey, double ez) {
         double bb = ex * dvx + ey * dvy + ez * dvz;
         if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
@@ -278,6 +293,7 @@ void Engine::pair_event(int i, int j, Event& best) const {
         if (c <= 0.0) {
             t = tr;  // overlapping by rounding and approaching: collide at once
         } else {
+            double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
             double disc = bb * bb - v2 * c;
             if (disc < 0.0) return;
             t = tr + c / (-bb + std::sqrt(disc));
@@ -289,10 +305,11 @@ void Engine::pair_event(int i, int j, Event& best) const {
         image(dx - box_.lx * mx, dy - box_.ly * my, box_.wall ? dz : dz - box_.lz * mz);
         return;
     }
-    for (int ox = mx - rx; ox <= mx + rx; ++ox)
-        for (int oy = my - ry; oy <= my + ry; ++oy)
-            for (int oz = mz - rz; oz <= mz + rz; ++oz)
-                image(dx - box_.lx * ox, dy - box_.ly * oy, box_.wall ? dz : dz - box_.lz * oz);
+    for (int ox = -rx; ox <= rx; ++ox)
+        for (int oy = -ry; oy <= ry; ++oy)
+            for (int oz = -rz; oz <= rz; ++oz)
+                image(dx - box_.lx * (mx + ox), dy - box_.ly * (my + oy),
+                      box_.wall ? dz : dz - box_.lz * (mz + oz));
 }
 
 void Engine::wall_event(int i, Event& best) const {
