@@ -41,16 +41,17 @@ from edmd.scene import Scene, replica_seed  # noqa: E402
 
 def unit_cost(scene: Scene, amplitudes, replicas: int, taps: int) -> dict:
     """Preparation seconds and seconds per tap, measured in this process."""
+    from edmd import Simulation
     from edmd.protocol import run_taps
 
     prep, tap, events = [], [], []
     for r in range(replicas):
         t0 = time.perf_counter()
-        bed_seed = replica_seed(scene.ensemble.seed, r)
-        prepare_scene_bed(scene, bed_seed)
+        bed = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, r))
         prep.append(time.perf_counter() - t0)
-        for a in amplitudes:
-            sim = prepare_scene_bed(scene, bed_seed)
+        for a in amplitudes:  # the same bed for every amplitude, as in a run (cloned, bitwise)
+            sim = Simulation.from_state(bed.state(), box=bed.box, wall=True, gravity=scene.system.gravity,
+                                        restitution=scene.make_restitution())
             t0 = time.perf_counter()
             s = run_taps(sim, a, taps=taps, **_tap_kwargs(scene))
             tap.append((time.perf_counter() - t0) / taps)
@@ -77,21 +78,28 @@ def _noop():
     return None
 
 
-def bench(name: str, scene: Scene, *, replicas: int, taps: int, cost_replicas: int, cost_taps: int) -> dict:
+def bench(name: str, scene: Scene, *, replicas: int, taps: int, cost_replicas: int, cost_taps: int,
+          workers=(1, 2)) -> dict:
     small = dataclasses.replace(scene.with_overrides(replicas=replicas, taps=taps), trajectory=None, snapshots=None)
-    print(f"[{name}] N = {scene.system.n_particles}: {len(small.tapping.amplitudes)} amplitudes x "
-          f"{replicas} replicas x {taps} taps", flush=True)
-    runs = [throughput(small, w) for w in (1, 2)]
-    eff = runs[1]["taps_per_second"] / (2 * runs[0]["taps_per_second"])
-    cost = unit_cost(scene, scene.tapping.amplitudes[:: max(1, len(scene.tapping.amplitudes) // 2)],
-                     cost_replicas, cost_taps)
-    for r in runs:
-        print(f"  {r['workers']} worker(s): {r['taps_per_second_per_worker']:.3g} taps/s per worker "
-              f"({r['events_per_second']:.3g} events/s, {r['wall_seconds']:.1f} s)", flush=True)
-    print(f"  parallel efficiency (2 vs 1): {eff:.2f}; prep {cost['prep_seconds']:.3g} s, "
-          f"{cost['seconds_per_tap']:.3g} s/tap ({cost['events_per_tap']:.3g} events/tap)", flush=True)
-    return {"scene": name, "n_particles": scene.system.n_particles, "interval": scene.tapping.interval,
-            "runs": runs, "parallel_efficiency": eff, "unit_cost": cost}
+    out = {"scene": name, "n_particles": scene.system.n_particles, "interval": scene.tapping.interval,
+           "stop_when_settled": scene.tapping.stop_when_settled}
+    if workers:
+        print(f"[{name}] N = {scene.system.n_particles}: {len(small.tapping.amplitudes)} amplitudes x "
+              f"{replicas} replicas x {taps} taps", flush=True)
+        runs = [throughput(small, w) for w in workers]
+        for r in runs:
+            print(f"  {r['workers']} worker(s): {r['taps_per_second_per_worker']:.3g} taps/s per worker "
+                  f"({r['events_per_second']:.3g} events/s, {r['wall_seconds']:.1f} s)", flush=True)
+        out["runs"] = runs
+        if len(runs) == 2:
+            out["parallel_efficiency"] = runs[1]["taps_per_second"] / (2 * runs[0]["taps_per_second"])
+            print(f"  parallel efficiency (2 vs 1): {out['parallel_efficiency']:.2f}", flush=True)
+    amps = scene.tapping.amplitudes
+    cost = unit_cost(scene, (amps[0], amps[-1]) if len(amps) > 1 else amps, cost_replicas, cost_taps)
+    print(f"  [{name}] one process: prep {cost['prep_seconds']:.3g} s, {cost['seconds_per_tap']:.3g} s/tap "
+          f"({cost['events_per_tap']:.3g} events/tap, {cost['events_per_second']:.3g} events/s)", flush=True)
+    out["unit_cost"] = cost
+    return out
 
 
 def project(scene: Scene, cost: dict) -> dict:
@@ -107,21 +115,35 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
+    ap.add_argument("--paper-workers", default="", help="also time N = 1000 pool runs, e.g. 1,2 (slow)")
+    ap.add_argument("--settled", action="store_true",
+                    help="also time N = 1000 with stop_when_settled (KE < 1e-3 per sphere)")
     args = ap.parse_args(argv)
     demo = Scene.load(ROOT / "scenes" / "demo.toml")
     paper = Scene.load(ROOT / "scenes" / "paper.toml")
     q = args.quick
     out = {"machine": {"python": platform.python_version(), "platform": platform.platform(),
                        "cpus": os.cpu_count()}, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    out["demo"] = bench("demo", demo, replicas=4 if q else 12, taps=10 if q else 20, cost_replicas=2, cost_taps=5 if q else 10)
-    paper_small = paper.with_overrides(amplitudes=[6.0, 8.0])
-    out["paper_N1000"] = bench("paper N=1000", paper_small, replicas=1 if q else 2, taps=1 if q else 2,
-                               cost_replicas=1, cost_taps=1 if q else 2)
-    proj = project(paper, out["paper_N1000"]["unit_cost"])
-    out["paper_projection"] = proj
-    print(f"[projection] scenes/paper.toml: {proj['units']} units x {proj['unit_seconds']:.3g} s = "
-          f"{proj['ensemble_core_hours']:.3g} core-h ensemble + {proj['trajectory_core_hours']:.3g} core-h "
-          f"trajectories = {proj['total_core_hours']:.3g} core-hours", flush=True)
+    out["demo"] = bench("demo", demo, replicas=4 if q else 12, taps=10 if q else 20, cost_replicas=2,
+                        cost_taps=5 if q else 10)
+    # N = 1000 at the paper's protocol costs minutes per tap: one process, one tap per amplitude
+    # (A = 4.5 and 8.0, the ends of the range), unless --paper-workers asks for the pool runs too.
+    pw = tuple(int(x) for x in args.paper_workers.split(",")) if args.paper_workers else ()
+    out["paper_N1000"] = bench("paper N=1000", paper, replicas=1, taps=1, cost_replicas=1, cost_taps=1, workers=pw)
+    settled = paper.loads(paper.to_toml().replace("stop_when_settled = false",
+                                                  "stop_when_settled = true").replace(
+        "settle_kinetic_energy = 1e-06", "settle_kinetic_energy = 0.001"), source="paper+settled")
+    if args.settled:
+        out["paper_N1000_settled"] = bench("paper N=1000, stop_when_settled (KE < 1e-3/sphere)", settled,
+                                           replicas=1, taps=1, cost_replicas=1, cost_taps=2, workers=())
+    for key in ("paper_N1000", "paper_N1000_settled"):
+        if key not in out:
+            continue
+        proj = project(paper, out[key]["unit_cost"])
+        out[key]["projection"] = proj
+        print(f"[projection from {key}] scenes/paper.toml: {proj['units']} units x {proj['unit_seconds']:.3g} s = "
+              f"{proj['ensemble_core_hours']:.3g} core-h ensemble + {proj['trajectory_core_hours']:.3g} core-h "
+              f"trajectories = {proj['total_core_hours']:.3g} core-hours", flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2) + "\n")

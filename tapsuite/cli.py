@@ -2,11 +2,13 @@
 
 ::
 
-    tapsuite run edmd SCENE -o OUT.h5 [--workers N | --scheduler ADDR] [--resume | --force]
+    tapsuite run {edmd|lammps} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --partitions W] [--resume | --force]
                                       [--replicas R] [--taps T] [--amplitudes A1,A2,...] [--quiet]
     tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
     tapsuite demo [-o DIR] [--workers N] [--force] [--quiet]
     tapsuite analyze RESULTS.h5 -o DIR
+    tapsuite compare A.h5 B.h5 -o DIR   # engine-vs-engine report (validation.compare)
+    tapsuite sweep SCENE -o DIR         # speed/accuracy sweep (validation.sweep)
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
 
 Exit status: 0 done, 2 bad input (scene, overrides, output that exists, resume
@@ -61,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: all CPUs; 0 = in this process)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    g.add_argument("--partitions", type=int, default=None,
+                   help="lammps only: run W units at a time as LAMMPS -partition worlds of one mpirun job")
 
     t = sub.add_parser("trajectory", help="run the long single trajectory at one amplitude")
     common(t)
@@ -72,11 +76,26 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
     d.add_argument("--scene", default=None, help="scene to run instead of scenes/demo.toml")
     d.add_argument("--force", action="store_true", help="start again instead of resuming a previous demo")
+    d.add_argument("--no-lammps", action="store_true", help="skip the LAMMPS cross-check leg")
     d.add_argument("-q", "--quiet", action="store_true")
 
     a = sub.add_parser("analyze", help="write the analysis report of a results file")
     a.add_argument("results", help="results file (HDF5)")
     a.add_argument("-o", "--output", required=True, help="report folder")
+
+    c = sub.add_parser("compare", help="compare two results files (e.g. edmd vs lammps), validation.compare")
+    c.add_argument("a", help="results file A (HDF5)")
+    c.add_argument("b", help="results file B (HDF5)")
+    c.add_argument("-o", "--output", required=True, help="comparison folder")
+    c.add_argument("--tail", type=int, default=None, help="compare the last TAIL taps (default: the module's)")
+    c.add_argument("--alpha", type=float, default=0.01, help="KS significance level")
+
+    w = sub.add_parser("sweep", help="speed/accuracy sweep of both engines on a (small) scene, validation.sweep")
+    w.add_argument("scene", help="scene file (TOML); use a small ensemble")
+    w.add_argument("-o", "--output", required=True, help="sweep folder")
+    w.add_argument("--replicas", type=int)
+    w.add_argument("--taps", type=int)
+    w.add_argument("--amplitudes", type=_amplitude_list)
 
     s = sub.add_parser("scene", help="validate a scene and print its effective canonical TOML")
     s.add_argument("scene")
@@ -109,34 +128,29 @@ def _log(quiet: bool):
     return log
 
 
-def _check_lammps(scene) -> None:
-    try:
-        from validation.lammps_scene import validate_lammps_scene
-    except ImportError as exc:
-        raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
-    validate_lammps_scene(scene)
-
-
 def _cmd_run(args, argv) -> int:
     from edmd.ensemble import run_ensemble
     from edmd.executors import make_executor
 
     scene = _load_scene(args)
     log = _log(args.quiet)
+    if args.workers is not None and args.workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {args.workers}")
     if args.engine == "lammps":
-        _check_lammps(scene)
-        from validation import lammps_engine  # noqa: F401 - provided by validation/
-
-        if not hasattr(lammps_engine, "run_ensemble"):
-            raise RuntimeError("validation.lammps_engine has no run_ensemble yet")
-        summary = lammps_engine.run_ensemble(scene, args.output, resume=args.resume, force=args.force,
-                                             quiet=args.quiet)
-    else:
-        if args.workers is not None and args.workers < 0:
-            raise ValueError(f"--workers must be >= 0, got {args.workers}")
+        try:
+            from validation.lammps_ensemble import run_lammps_ensemble
+            from validation.lammps_scene import lammps_setup
+        except ImportError as exc:
+            raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
+        lammps_setup(scene)  # validation/ validates the [lammps] table: errors name file and key
         with make_executor(workers=args.workers, scheduler=args.scheduler) as ex:
-            summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
-                                   quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+            s = run_lammps_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
+                                    log=log, partitions=args.partitions)
+        log(f"tapsuite: wrote {s.output}: {s.units_run} LAMMPS units in {s.wall_seconds:.1f} s")
+        return EXIT_OK
+    with make_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+        summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
+                               quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
     log(f"tapsuite: wrote {summary.output}: {summary.units_run} units in {summary.wall_seconds:.1f} s "
         f"({summary.taps_per_second:.3g} taps/s, {summary.events_per_second:.3g} events/s)")
     return EXIT_OK
@@ -159,7 +173,8 @@ def _cmd_trajectory(args, argv) -> int:
 def _cmd_demo(args, argv) -> int:
     from tapsuite.demo import run_demo
 
-    run_demo(args.output, workers=args.workers, scene_path=args.scene, force=args.force, quiet=args.quiet)
+    run_demo(args.output, workers=args.workers, scene_path=args.scene, force=args.force, quiet=args.quiet,
+             lammps=not args.no_lammps)
     return EXIT_OK
 
 
@@ -182,6 +197,26 @@ def _cmd_analyze(args, argv) -> int:
     return EXIT_OK
 
 
+def _cmd_compare(args, argv) -> int:
+    try:
+        from validation.compare import write_comparison
+    except ImportError as exc:
+        raise RuntimeError(f"validation.compare is not available in this build ({exc})") from None
+    write_comparison(args.a, args.b, args.output, tail=args.tail, alpha=args.alpha)
+    print(f"tapsuite: comparison written to {args.output}/")
+    return EXIT_OK
+
+
+def _cmd_sweep(args, argv) -> int:
+    try:
+        from validation.sweep import run_sweep
+    except ImportError as exc:
+        raise RuntimeError(f"validation.sweep is not available in this build ({exc})") from None
+    run_sweep(_load_scene(args), args.output)
+    print(f"tapsuite: sweep written to {args.output}/")
+    return EXIT_OK
+
+
 def _cmd_scene(args, argv) -> int:
     sys.stdout.write(_load_scene(args).to_toml())
     return EXIT_OK
@@ -195,7 +230,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from edmd.scene import SceneError
 
     handler = {"run": _cmd_run, "trajectory": _cmd_trajectory, "demo": _cmd_demo,
-               "analyze": _cmd_analyze, "scene": _cmd_scene}[args.command]
+               "analyze": _cmd_analyze, "compare": _cmd_compare, "sweep": _cmd_sweep,
+               "scene": _cmd_scene}[args.command]
     try:
         return handler(args, argv)
     except Interrupted as exc:

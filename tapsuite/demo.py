@@ -7,9 +7,12 @@
    (LAMMPS dump text: open them in OVITO or MDAnalysis)
 4. the analysis report (``analysis.report.write_report``) -> ``DIR/report/``,
    when the analysis package provides it
+5. the LAMMPS leg (``validation.demo.run_lammps_leg``: the first replicas'
+   beds through the soft-sphere engine and an engine-vs-engine comparison)
+   -> ``DIR/lammps/``, when LAMMPS loads (``--no-lammps`` skips it)
 
 Rerunning the demo continues a previous, interrupted one (``--force`` starts
-again). It grows as the LAMMPS cross-check lands.
+again).
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ def find_scene(name: str = "demo.toml") -> Path:
 
 
 def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = None,
-             scene_path: str | Path | None = None, force: bool = False, quiet: bool = False) -> dict:
+             scene_path: str | Path | None = None, force: bool = False, quiet: bool = False,
+             lammps: bool = True) -> dict:
     from edmd.ensemble import UnitsFailed, run_ensemble, snapshot_dir_for
     from edmd.executors import make_executor
     from edmd.scene import Scene
@@ -76,10 +80,32 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
                      title=f"tapsuite demo: {scene.name or Path(scene.source).name}")
         outputs["report"] = str(report_dir)
 
+    lammps_error = None
+    if lammps:
+        try:
+            from validation.demo import run_lammps_leg
+            from validation.lammps_runtime import open_lammps
+
+            open_lammps(required=()).close()  # raises if LAMMPS (or its MPI library) cannot be loaded
+        except Exception as exc:  # noqa: BLE001 - an optional leg: say why it is skipped
+            log(f"tapsuite demo: LAMMPS leg skipped: {type(exc).__name__}: {exc}")
+        else:
+            leg_dir = out / "lammps"
+            try:
+                with make_executor(workers=workers) as ex:
+                    run_lammps_leg(scene, results, leg_dir, executor=ex, log=log)
+                outputs["lammps"] = str(leg_dir / "lammps.h5")
+                outputs["comparison"] = str(leg_dir / "comparison")
+            except Exception as exc:  # noqa: BLE001 - keep the EDMD outputs, report the failure
+                lammps_error = f"{type(exc).__name__}: {exc}"
+                log(f"tapsuite demo: the LAMMPS leg failed: {lammps_error}")
+
     wall = time.perf_counter() - t0
     lines = [f"tapsuite demo finished in {wall:.0f} s ({executor}). Outputs:"]
     lines += [f"  {k:<10} {v}" for k, v in outputs.items()]
     (out / "OUTPUTS.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), flush=True)
     outputs["wall_seconds"] = wall
+    if lammps_error is not None:
+        raise RuntimeError(f"the demo's LAMMPS leg failed ({lammps_error}); the EDMD outputs above are complete")
     return outputs

@@ -222,7 +222,8 @@ def test_missing_scene_file(tmp_path, capsys):
 # ---------------------------------------------------------------- demo (tiny scene)
 def test_demo_runs_a_scene_end_to_end_into_its_folder(tmp_path):
     sc = write_scene(tmp_path, SCENE.replace("burn_in", "#") + "[snapshots]\nevery = 2\nreplicas = [0]\n")
-    res = tapsuite("demo", "-o", tmp_path / "demo", "--scene", sc, "--workers", "2", "--quiet", cwd=tmp_path)
+    res = tapsuite("demo", "-o", tmp_path / "demo", "--scene", sc, "--workers", "2", "--quiet", "--no-lammps",
+                   cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     d = tmp_path / "demo"
     assert "results" in res.stdout and str(d / "results.h5") in res.stdout
@@ -233,6 +234,39 @@ def test_demo_runs_a_scene_end_to_end_into_its_folder(tmp_path):
     assert (d / "OUTPUTS.txt").is_file()
     # running it again continues (nothing to do) instead of refusing or clobbering
     before = fingerprint(d / "results.h5")
-    res = tapsuite("demo", "-o", d, "--scene", sc, "--workers", "1", "--quiet", cwd=tmp_path)
+    res = tapsuite("demo", "-o", d, "--scene", sc, "--workers", "1", "--quiet", "--no-lammps", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert fingerprint(d / "results.h5")[0] == before[0]
+
+
+def test_ctrl_c_stops_cleanly_prints_how_to_resume_and_resume_finishes(tmp_path):
+    sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 40"))
+    out = tmp_path / "int.h5"
+    cmd = [sys.executable, "-m", "tapsuite", "run", "edmd", str(sc), "-o", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.exists() and sum(open_results(out).completed(2.0)) >= 2:
+                break
+            time.sleep(0.01)
+        assert proc.poll() is None
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 130, err
+    assert "interrupted: " in err and f"units are safely in {out}" in err
+    assert "--resume" in err and "Traceback" not in err
+    hint = err.split("to finish: ", 1)[1].strip().splitlines()[0]
+    assert hint.startswith("tapsuite run edmd ") and hint.endswith("--resume")
+    time.sleep(0.5)  # no worker outlives the interrupted run (zombies awaiting a reaper do not count)
+    ps = subprocess.run(["ps", "-o", "stat=,pid=,cmd=", "-g", str(proc.pid)], capture_output=True, text=True).stdout
+    assert [line for line in ps.splitlines() if line.strip() and not line.strip().startswith("Z")] == []
+    res = tapsuite(*hint.split()[1:], "--quiet", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    r = open_results(out)
+    assert all(r.completed(a).all() for a in r.amplitudes)
