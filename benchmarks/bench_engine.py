@@ -10,7 +10,9 @@ Smallenburg's EDMD codes (Eur. Phys. J. E 45, 22 (2022)) measured on this machin
 0.74 M collisions/s (cell list, N = 1000, phi = 0.2) and 1.0 M/s (neighbour list, phi = 0.45).
 
 Bed: the shipped default law, A = 6, interval 15, N = 250 ... 16000: events and CPU seconds per
-tap, and the fitted exponent of CPU seconds per tap against N.
+tap, and the fitted exponent of CPU seconds per tap against N, (a) for the paper's protocol,
+whose bed deepens as N^(1/3) (so events per sphere grow: physics), and (b) for the N = 250 bed
+tiled sideways at constant depth (the engine's own scaling).
 CPU seconds (time.process_time) rather than wall time: this machine is shared.
 """
 from __future__ import annotations
@@ -41,7 +43,8 @@ def bulk_rate(n: int, phi: float, collisions: int, all_pairs: bool = False) -> d
     cpu = time.process_time() - t0
     after = sim.event_counts
     per = {k: (after[k] - before[k]) / collisions for k in ("cell", "stale")}
-    return {"n": n, "phi": phi, "mode": "all-pairs" if all_pairs else "cell-list", "collisions": collisions,
+    mode = "all-pairs" if all_pairs else f"lists skin {sim.neighbour_skin}" if sim.neighbour_skin else "cells"
+    return {"n": n, "phi": phi, "mode": mode, "collisions": collisions,
             "cpu_s": cpu, "collisions_per_s": collisions / cpu,
             "cell_events_per_collision": per["cell"], "stale_per_collision": per["stale"]}
 
@@ -57,6 +60,24 @@ def bed_cost(n: int, taps: int, interval: float = 15.0) -> dict:
     return {"n": n, "amplitude": 6.0, "interval": interval, "taps": taps, "law": DEFAULT_LAW.to_mapping(),
             "prep_cpu_s": prep, "cpu_s_per_tap": cpu / taps, "events_per_tap": ev,
             "events_per_sphere_per_tap": ev / n, "events_per_s": ev * taps / cpu}
+
+
+def bed_cost_fixed_depth(k: int, taps: int, interval: float = 15.0) -> dict:
+    """The N = 250 bed tiled k x k sideways: N grows at constant depth, so the events per
+    sphere stay put and the fitted exponent measures the engine, not the bed's physics."""
+    base = prepare_bed(250, 0.2, restitution=DEFAULT_LAW, seed=7, settle_time=interval)
+    lx, ly, _ = base.box
+    shifts = np.array([[a * lx, b * ly, 0.0] for a in range(k) for b in range(k)])
+    pos = (base.positions[None, :, :] + shifts[:, None, :]).reshape(-1, 3)
+    vel = np.tile(base.velocities, (k * k, 1))
+    sim = Simulation(pos, vel, (k * lx, k * ly, None), wall=True, gravity=1.0, restitution=DEFAULT_LAW,
+                     check_overlaps=False)
+    t0 = time.process_time()
+    s = run_taps(sim, 6.0, taps=taps, interval=interval)
+    cpu = time.process_time() - t0
+    ev = float(s.events[1:].mean())
+    return {"n": sim.n, "tiles": k * k, "cpu_s_per_tap": cpu / taps, "events_per_tap": ev,
+            "events_per_sphere_per_tap": ev / sim.n, "events_per_s": ev * taps / cpu}
 
 
 def main() -> None:
@@ -87,8 +108,16 @@ def main() -> None:
     out["bed_scaling_exponent"] = float(np.polyfit(np.log(ns), np.log(cost), 1)[0])
     events = np.array([r["events_per_tap"] for r in out["bed"]])
     out["bed_events_scaling_exponent"] = float(np.polyfit(np.log(ns), np.log(events), 1)[0])
-    print(json.dumps({"bed_scaling_exponent": out["bed_scaling_exponent"],
-                      "bed_events_scaling_exponent": out["bed_events_scaling_exponent"]}))
+    out["bed_fixed_depth"] = []
+    for k in ([1, 2] if args.quick else [1, 2, 4, 8]):
+        r = bed_cost_fixed_depth(k, taps=2 if k >= 4 else 4)
+        print(json.dumps(r), flush=True)
+        out["bed_fixed_depth"].append(r)
+    ns = np.array([r["n"] for r in out["bed_fixed_depth"]], float)
+    cost = np.array([r["cpu_s_per_tap"] for r in out["bed_fixed_depth"]])
+    out["bed_fixed_depth_scaling_exponent"] = float(np.polyfit(np.log(ns), np.log(cost), 1)[0])
+    print(json.dumps({k: out[k] for k in ("bed_scaling_exponent", "bed_events_scaling_exponent",
+                                          "bed_fixed_depth_scaling_exponent")}))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)

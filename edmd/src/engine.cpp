@@ -80,6 +80,8 @@ Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, dou
     kx_.assign(n, 0); ky_.assign(n, 0); kz_.assign(n, 0);
     ix_.assign(n, 0); iy_.assign(n, 0); iz_.assign(n, 0);
     count_.assign(n, 0);
+    ext_.resize(n); int_.resize(n);
+    for (std::size_t k = 0; k < n; ++k) ext_[k] = int_[k] = static_cast<int>(k);
     ev_.assign(n, Event{kInf, -1, 0, kNone, 0});
     cross_.assign(n, Event{kInf, -1, 0, kNone, 0});
     key_.assign(n, kInf);
@@ -208,7 +210,36 @@ void Engine::build_list(int i, std::vector<int>& out) {
                 }
 }
 
+void Engine::reorder() {
+    // Spheres are stored in the order of a unit grid over their positions so that neighbours
+    // sit close in memory (at N = 16000 the unsorted state falls out of cache). The grid does
+    // not depend on the cell or list mode, so every mode sorts alike.
+    double ux = std::max(1.0, std::floor(box_.lx)), uy = std::max(1.0, std::floor(box_.ly));
+    std::vector<std::uint64_t> key(n_);
+    for (std::size_t k = 0; k < n_; ++k) {
+        const Particle& q = p_[k];
+        auto gx = static_cast<std::uint64_t>(std::min(ux - 1.0, std::floor(q.x / box_.lx * ux)));
+        auto gy = static_cast<std::uint64_t>(std::min(uy - 1.0, std::floor(q.y / box_.ly * uy)));
+        auto gz = static_cast<std::uint64_t>(std::max(0.0, std::floor(q.z)));
+        key[k] = (gz * static_cast<std::uint64_t>(uy) + gy) * static_cast<std::uint64_t>(ux) + gx;
+    }
+    std::vector<int> order(n_);
+    for (std::size_t k = 0; k < n_; ++k) order[k] = static_cast<int>(k);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return key[a] < key[b]; });
+    std::vector<Particle> p(n_);
+    std::vector<double> last(n_);
+    std::vector<std::uint32_t> count(n_);
+    std::vector<int> ext(n_);
+    for (std::size_t k = 0; k < n_; ++k) {
+        int o = order[k];
+        p[k] = p_[o], last[k] = last_collision_[o], count[k] = count_[o], ext[k] = ext_[o];
+        int_[ext[k]] = static_cast<int>(k);
+    }
+    p_.swap(p); last_collision_.swap(last); count_.swap(count); ext_.swap(ext);
+}
+
 void Engine::rebuild() {
+    reorder();
     std::fill(cell_head_.begin(), cell_head_.end(), -1);
     if (nl_) {
         for (std::size_t u = 0; u < n_; ++u) {
@@ -487,7 +518,7 @@ void Engine::do_pair(int i, int j, double t) {
     ++count_[i];
     ++count_[j];
     ++counts_.pair;
-    if (log_.size() < log_max_) log_.push_back({t, i, j, kPair});
+    if (log_.size() < log_max_) log_.push_back({t, ext_[i], ext_[j], kPair});
     note(i, j);
     predict(i);
     predict(j);
@@ -505,7 +536,7 @@ void Engine::do_wall(int i, double t) {
     last_collision_[i] = t;
     ++count_[i];
     ++counts_.wall;
-    if (log_.size() < log_max_) log_.push_back({t, i, -1, kWall});
+    if (log_.size() < log_max_) log_.push_back({t, ext_[i], -1, kWall});
     note(i, -1);
     predict(i);
 }
@@ -613,7 +644,7 @@ bool Engine::step(double t_end, bool& was_pair) {
 
 void Engine::collapse(std::uint64_t events, double t_target, bool frozen) const {
     std::map<int, int> freq;
-    for (auto k : recent_) if (k >= 0) ++freq[k];
+    for (auto k : recent_) if (k >= 0) ++freq[ext_[k]];
     std::vector<std::pair<int, int>> top(freq.begin(), freq.end());
     std::sort(top.begin(), top.end(), [](auto& a, auto& b) { return a.second > b.second || (a.second == b.second && a.first < b.first); });
     std::ostringstream s;
@@ -679,23 +710,33 @@ std::size_t Engine::tap(double amplitude, double layer_height) {
 
 // ---- observables (the state is synchronised between calls) ----
 
+// Observables read the spheres in the caller's order, so sums round as theirs would.
 void Engine::copy_positions(double* out) const {
-    for (std::size_t i = 0; i < n_; ++i) out[3 * i] = p_[i].x, out[3 * i + 1] = p_[i].y, out[3 * i + 2] = p_[i].z;
+    for (std::size_t e = 0; e < n_; ++e) {
+        const Particle& q = p_[int_[e]];
+        out[3 * e] = q.x, out[3 * e + 1] = q.y, out[3 * e + 2] = q.z;
+    }
 }
 void Engine::copy_velocities(double* out) const {
-    for (std::size_t i = 0; i < n_; ++i) out[3 * i] = p_[i].vx, out[3 * i + 1] = p_[i].vy, out[3 * i + 2] = p_[i].vz;
+    for (std::size_t e = 0; e < n_; ++e) {
+        const Particle& q = p_[int_[e]];
+        out[3 * e] = q.vx, out[3 * e + 1] = q.vy, out[3 * e + 2] = q.vz;
+    }
 }
 void Engine::copy_last_collision(double* out) const {
-    std::copy(last_collision_.begin(), last_collision_.end(), out);
+    for (std::size_t e = 0; e < n_; ++e) out[e] = last_collision_[int_[e]];
 }
 double Engine::kinetic_energy() const {
     double k = 0.0;
-    for (const auto& q : p_) k += q.vx * q.vx + q.vy * q.vy + q.vz * q.vz;
+    for (std::size_t e = 0; e < n_; ++e) {
+        const Particle& q = p_[int_[e]];
+        k += q.vx * q.vx + q.vy * q.vy + q.vz * q.vz;
+    }
     return 0.5 * k;
 }
 double Engine::potential_energy() const {
     double u = 0.0;
-    for (const auto& q : p_) u += q.z;
+    for (std::size_t e = 0; e < n_; ++e) u += p_[int_[e]].z;
     return g_ * u;
 }
 double Engine::max_z() const {
@@ -705,7 +746,7 @@ double Engine::max_z() const {
 }
 double Engine::mean_z() const {
     double s = 0.0;
-    for (const auto& q : p_) s += q.z;
+    for (std::size_t e = 0; e < n_; ++e) s += p_[int_[e]].z;
     return n_ ? s / static_cast<double>(n_) : 0.0;
 }
 

@@ -126,6 +126,7 @@ private:
     std::vector<int> cell_head_, next_, prev_, cell_of_;
     std::vector<int> kx_, ky_, kz_, ix_, iy_, iz_;
     std::vector<std::uint32_t> count_;
+    std::vector<int> ext_, int_;  // storage order <-> the caller's order (see reorder())
     std::vector<Event> ev_;     // earliest collision (pair or wall) of each sphere
     std::vector<Event> cross_;  // its next cell crossing (kept apart so a crossing only scans the new face)
     std::vector<double> key_;   // calendar key: min(ev_.t, cross_.t)
@@ -151,6 +152,7 @@ private:
 
     void setup_grid();
     void rebuild();
+    void reorder();
     void sync_all(double t);
     void rebase(int i, double t);
     int cell_index(int kx, int ky, int kz) const { return (kz * ncy_ + ky) * ncx_ + kx; }
