@@ -116,6 +116,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     ap.add_argument("--paper-workers", default="", help="also time N = 1000 pool runs, e.g. 1,2 (slow)")
+    ap.add_argument("--only", default="", help="comma-separated parts: demo, paper, settled")
     ap.add_argument("--settled", action="store_true",
                     help="also time N = 1000 with stop_when_settled (KE < 1e-3 per sphere)")
     args = ap.parse_args(argv)
@@ -124,16 +125,20 @@ def main(argv=None) -> int:
     q = args.quick
     out = {"machine": {"python": platform.python_version(), "platform": platform.platform(),
                        "cpus": os.cpu_count()}, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    out["demo"] = bench("demo", demo, replicas=4 if q else 12, taps=10 if q else 20, cost_replicas=2,
-                        cost_taps=5 if q else 10)
+    parts = set(args.only.split(",")) if args.only else {"demo", "paper"} | ({"settled"} if args.settled else set())
+    if "demo" in parts:
+        out["demo"] = bench("demo", demo, replicas=4 if q else 12, taps=10 if q else 20, cost_replicas=2,
+                            cost_taps=5 if q else 10)
     # N = 1000 at the paper's protocol costs minutes per tap: one process, one tap per amplitude
     # (A = 4.5 and 8.0, the ends of the range), unless --paper-workers asks for the pool runs too.
     pw = tuple(int(x) for x in args.paper_workers.split(",")) if args.paper_workers else ()
-    out["paper_N1000"] = bench("paper N=1000", paper, replicas=1, taps=1, cost_replicas=1, cost_taps=1, workers=pw)
+    if "paper" in parts:
+        out["paper_N1000"] = bench("paper N=1000", paper, replicas=1, taps=1, cost_replicas=1, cost_taps=1,
+                                   workers=pw)
     settled = paper.loads(paper.to_toml().replace("stop_when_settled = false",
                                                   "stop_when_settled = true").replace(
         "settle_kinetic_energy = 1e-06", "settle_kinetic_energy = 0.001"), source="paper+settled")
-    if args.settled:
+    if "settled" in parts:
         out["paper_N1000_settled"] = bench("paper N=1000, stop_when_settled (KE < 1e-3/sphere)", settled,
                                            replicas=1, taps=1, cost_replicas=1, cost_taps=2, workers=())
     for key in ("paper_N1000", "paper_N1000_settled"):
