@@ -188,10 +188,11 @@ class DaskExecutor(SerialExecutor):
             self._client = None
 
 
-def make_executor(*, workers: int | None = None, scheduler: str | None = None, serial: bool = False):
+def make_executor(*, workers: int | None = None, scheduler: str | None = None, serial: bool = False,
+                  timeout: float = 30.0):
     """The executor the CLI flags ask for: ``--scheduler`` > ``--workers`` (pool; 0 = serial)."""
     if scheduler:
-        return DaskExecutor(scheduler)
+        return DaskExecutor(scheduler, timeout=timeout)
     if serial or workers == 0:
         return SerialExecutor()
     return PoolExecutor(workers)

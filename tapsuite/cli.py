@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: all CPUs; 0 = in this process)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    r.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="how long to wait for the Dask scheduler (default 30)")
     g.add_argument("--partitions", type=int, default=None,
                    help="lammps only: run W units at a time as LAMMPS -partition worlds of one mpirun job")
 
@@ -143,12 +145,12 @@ def _cmd_run(args, argv) -> int:
         except ImportError as exc:
             raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
         lammps_setup(scene)  # validation/ validates the [lammps] table: errors name file and key
-        with make_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+        with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
             s = run_lammps_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
                                     log=log, partitions=args.partitions)
         log(f"tapsuite: wrote {s.output}: {s.units_run} LAMMPS units in {s.wall_seconds:.1f} s")
         return EXIT_OK
-    with make_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+    with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
         summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
                                quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
     log(f"tapsuite: wrote {summary.output}: {summary.units_run} units in {summary.wall_seconds:.1f} s "

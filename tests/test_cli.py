@@ -270,3 +270,24 @@ def test_ctrl_c_stops_cleanly_prints_how_to_resume_and_resume_finishes(tmp_path)
     assert res.returncode == 0, res.stderr
     r = open_results(out)
     assert all(r.completed(a).all() for a in r.amplitudes)
+
+
+def test_scheduler_flag_runs_on_a_dask_cluster_with_the_serial_numbers(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    sc = write_scene(tmp_path)
+    assert main(["run", "edmd", str(sc), "-o", str(tmp_path / "serial.h5"), "--workers", "0", "--quiet"]) == 0
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        rc = main(["run", "edmd", str(sc), "-o", str(tmp_path / "dask.h5"), "--scheduler",
+                   cluster.scheduler_address, "--quiet"])
+    assert rc == 0
+    assert_same(all_arrays(tmp_path / "dask.h5"), all_arrays(tmp_path / "serial.h5"))
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
+    sc = write_scene(tmp_path)
+    rc = main(["run", "edmd", str(sc), "-o", str(tmp_path / "o.h5"), "--scheduler", "tcp://127.0.0.1:9",
+               "--connect-timeout", "2", "--quiet"])
+    assert rc == 1
+    assert "cannot connect to the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
+    assert not (tmp_path / "o.h5").exists()
