@@ -18,8 +18,9 @@ from edmd import CollapseError, Restitution
 from edmd.protocol import prepare_bed, run_taps
 
 LAWS = [
-    ("power e0=0.5 u0=1 p=3 (default)", Restitution("power", e0=0.5, u0=1.0, p=3.0)),
-    ("power e0=0.5 u0=1 p=2", Restitution("power", e0=0.5, u0=1.0, p=2.0)),
+    ("power e0=0.5 u0=1 p=2 (default)", Restitution("power", e0=0.5, u0=1.0, p=2.0)),
+    ("power e0=0.5 u0=1 p=1", Restitution("power", e0=0.5, u0=1.0, p=1.0)),
+    ("power e0=0.5 u0=1 p=3", Restitution("power", e0=0.5, u0=1.0, p=3.0)),
     ("power e0=0.5 u0=1 p=6", Restitution("power", e0=0.5, u0=1.0, p=6.0)),
     ("threshold e=0.5 u_c=0.1", Restitution("threshold", e=0.5, u_c=0.1)),
     ("threshold e=0.5 u_c=0.3", Restitution("threshold", e=0.5, u_c=0.3)),
