@@ -150,6 +150,8 @@ def _cmd_run(args, argv) -> int:
                                     log=log, partitions=args.partitions)
         log(f"tapsuite: wrote {s.output}: {s.units_run} LAMMPS units in {s.wall_seconds:.1f} s")
         return EXIT_OK
+    if args.partitions is not None:
+        raise ValueError("--partitions is for the lammps engine only")
     with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
         summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
                                quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))

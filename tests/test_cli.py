@@ -291,3 +291,51 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
     assert rc == 1
     assert "cannot connect to the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
     assert not (tmp_path / "o.h5").exists()
+
+
+def _run_in_pty(args, cwd):
+    """Run `python -m tapsuite ARGS` on a 100-column pseudo-terminal; return what it printed."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    pid, fd = pty.fork()
+    if pid == 0:  # child: a terminal of known width, then the command
+        try:
+            fcntl.ioctl(1, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+            os.chdir(cwd)
+            os.execve(sys.executable, [sys.executable, "-m", "tapsuite", *map(str, args)], ENV)
+        finally:
+            os._exit(127)
+    data = b""
+    while True:
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        data += chunk
+    _, status = os.waitpid(pid, 0)
+    os.close(fd)
+    return os.waitstatus_to_exitcode(status), data.decode(errors="replace")
+
+
+def test_progress_bar_on_a_terminal_shows_units_eta_and_events_per_second(tmp_path):
+    sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 10"))
+    rc, text = _run_in_pty(["run", "edmd", sc, "-o", tmp_path / "t.h5", "--workers", "1"], tmp_path)
+    assert rc == 0, text
+    final = [line for line in text.replace("\r", "\n").splitlines() if "20/20" in line]
+    assert final, text
+    assert "unit/s" in final[-1] and "events/s" in final[-1] and "00:00" in final[-1]  # rate, ETA/elapsed
+    rc, text = _run_in_pty(["run", "edmd", sc, "-o", tmp_path / "q.h5", "--workers", "1", "--quiet"], tmp_path)
+    assert rc == 0 and text.strip() == "", text  # --quiet: nothing at all
+
+
+def test_no_progress_bar_when_not_on_a_terminal(tmp_path):
+    sc = write_scene(tmp_path)
+    res = tapsuite("run", "edmd", sc, "-o", tmp_path / "o.h5", "--workers", "0", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "unit/s" not in res.stderr and "\r" not in res.stderr
+    assert "units to run" in res.stderr and "wrote" in res.stderr  # the plain start/finish lines
