@@ -339,3 +339,18 @@ def test_no_progress_bar_when_not_on_a_terminal(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "unit/s" not in res.stderr and "\r" not in res.stderr
     assert "units to run" in res.stderr and "wrote" in res.stderr  # the plain start/finish lines
+
+
+@pytest.mark.slow
+def test_the_shipped_demo_runs_to_completion_within_budget(tmp_path):
+    """Acceptance 4's second half (the README's `tapsuite demo`), ~5 minutes on 2 cores."""
+    t0 = time.monotonic()
+    res = tapsuite("demo", "-o", tmp_path / "demo_output", "--quiet", cwd=tmp_path, timeout=900)
+    wall = time.monotonic() - t0
+    assert res.returncode == 0, res.stderr
+    d = tmp_path / "demo_output"
+    r = open_results(d / "results.h5")
+    assert all(r.completed(a).all() for a in r.amplitudes)
+    assert all(r.trajectory_rows(a) == Scene.loads(r.scene_text).trajectory.taps + 1 for a in r.trajectory_amplitudes)
+    assert (d / "report" / "report.html").is_file()
+    assert wall < 600, f"the demo took {wall:.0f} s"
