@@ -35,4 +35,6 @@ if(SKBUILD)
   install(TARGETS _core LIBRARY DESTINATION edmd)
   # LAMMPS input templates are data the validation package reads at run time
   install(DIRECTORY lammps_inputs/ DESTINATION validation/lammps_inputs)
+  # the shipped scenes, found by `tapsuite demo` in a non-editable install
+  install(DIRECTORY scenes/ DESTINATION tapsuite/scenes FILES_MATCHING PATTERN "*.toml")
 endif()
