@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--contact-times", type=float, nargs="+", default=[1e-2, 3e-3, 1e-3])
     ap.add_argument("--timestep-fraction", type=float, default=0.05)
     ap.add_argument("--amplitude", type=float, default=6.0)
-    ap.add_argument("--interval", type=float, default=50.0)
+    ap.add_argument("--interval", type=float, default=15.0)
     ap.add_argument("--window-steps", type=int, default=2000)
     ap.add_argument("--edmd-taps", type=int, default=2)
     ap.add_argument("--seed", type=int, default=7)
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     if a.quick:
         a.n, a.contact_times, a.edmd_taps = [250], [1e-2], 1
     # EDMD needs a nonlinear law (a constant e freezes); LAMMPS uses its high-speed e
-    restitution = {"law": "threshold", "e": 0.5, "u_c": 0.1}
+    restitution = {"law": "power", "e0": 0.5, "u0": 1.0, "p": 2.0}  # the shipped default
     with tempfile.TemporaryDirectory(prefix="bench-lammps-") as d:
         rows = []
         for n in a.n:
