@@ -81,9 +81,20 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--no-lammps", action="store_true", help="skip the LAMMPS cross-check leg")
     d.add_argument("-q", "--quiet", action="store_true")
 
-    a = sub.add_parser("analyze", help="write the analysis report of a results file")
-    a.add_argument("results", help="results file (HDF5)")
+    a = sub.add_parser("analyze", help="write the analysis report of a results file or external data")
+    a.add_argument("results", help="the HDF5 results store, or external data: CSV (amplitude, replica, "
+                                   "tap, volume) or NPZ (docs/analysis.md)")
     a.add_argument("-o", "--output", required=True, help="report folder")
+    a.add_argument("--measure", choices=("volume", "bulk_volume"), default="volume",
+                   help="the paper's V = A (max z + 1/2), or the bulk measure A 2<z> (HDF5 only)")
+    a.add_argument("--trajectory-csv", default=None,
+                   help="long trajectories for the ergodicity test (CSV: amplitude, tap, volume)")
+    a.add_argument("--n-particles", type=int, default=None,
+                   help="spheres per packing, for <phi> from CSV/NPZ volumes")
+    a.add_argument("--burn-in", type=int, default=None,
+                   help="trajectory taps to skip (default: the stored scene's, else I(A) + 1)")
+    a.add_argument("-K", type=int, default=25, help="largest tap lag k of the convergence test")
+    a.add_argument("--alpha", type=float, default=0.01, help="KS significance level")
 
     c = sub.add_parser("compare", help="compare two results files (e.g. edmd vs lammps), validation.compare")
     c.add_argument("a", help="results file A (HDF5)")
@@ -190,13 +201,15 @@ def _cmd_analyze(args, argv) -> int:
     from analysis.store import open_results
     from edmd.scene import Scene, SceneError
 
-    burn_in = None
-    try:  # the stored scene says how many trajectory taps are burn-in
-        stored = Scene.loads(open_results(args.results).scene_text, source=args.results)
-        burn_in = stored.trajectory.burn_in if stored.trajectory else None
-    except SceneError:
-        pass
-    write_report(args.results, args.output, burn_in=burn_in)
+    burn_in = args.burn_in
+    if burn_in is None and not str(args.results).lower().endswith((".csv", ".npz")):
+        try:  # the stored scene says how many trajectory taps are burn-in
+            stored = Scene.loads(open_results(args.results).scene_text, source=args.results)
+            burn_in = stored.trajectory.burn_in if stored.trajectory else None
+        except SceneError:
+            pass
+    write_report(args.results, args.output, burn_in=burn_in, measure=args.measure, K=args.K,
+                 alpha=args.alpha, n_particles=args.n_particles, trajectory_csv=args.trajectory_csv)
     print(f"tapsuite: report written to {args.output}/report.html")
     return EXIT_OK
 
