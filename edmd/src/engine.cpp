@@ -365,7 +365,6 @@ void Engine::cell_event(int i, Event& best) const {
     double x = q.x + q.vx * dt, y = q.y + q.vy * dt;
     double z = g_ != 0.0 ? q.z + (q.vz - 0.5 * g_ * dt) * dt : q.z + q.vz * dt;
     double vz = q.vz - g_ * dt;
-    // with a single cell along an axis the crossing (every box length) only re-predicts
     if (nl_ && g_ == 0.0) {  // straight flight: leaving the ball of radius skin/2 round the centre
         double dx = x - cx_[i], dy = y - cy_[i], dz = z - cz_[i];
         double v2 = q.vx * q.vx + q.vy * q.vy + q.vz * q.vz;
@@ -401,17 +400,19 @@ void Engine::cell_event(int i, Event& best) const {
         }
         return;
     }
-    auto linear = [&](double x, double v, int k, int image, double w, double l, int, int axis) {
+    // a face of the sphere's cell (with one cell along an axis: every box length, which only
+    // re-predicts; see pair_event on images)
+    auto linear = [&](double x, double v, int k, int image, double w, double l, int axis) {
         if (v == 0.0) return;
         double lo = k * w + image * l;
         double bound = v > 0.0 ? lo + w : lo;
         double t = time_ + std::max(0.0, (bound - x) / v);
         if (t < best.t) best = Event{t, -1, 0, kCell, static_cast<std::int8_t>(v > 0.0 ? axis + 1 : -(axis + 1))};
     };
-    linear(x, q.vx, kx_[i], ix_[i], wx_, box_.lx, ncx_, 0);
-    linear(y, q.vy, ky_[i], iy_[i], wy_, box_.ly, ncy_, 1);
+    linear(x, q.vx, kx_[i], ix_[i], wx_, box_.lx, 0);
+    linear(y, q.vy, ky_[i], iy_[i], wy_, box_.ly, 1);
     if (!box_.wall) {
-        linear(z, vz, kz_[i], iz_[i], wz_, box_.lz, ncz_, 2);
+        linear(z, vz, kz_[i], iz_[i], wz_, box_.lz, 2);
         return;
     }
     if (all_pairs_) return;
