@@ -7,7 +7,8 @@
 Grid (``validation.sweep.sweep_points`` on scenes/sweep.toml): EDMD tap interval (30, 15, 10)
 x early stop (off, on at KE < 0.03 per sphere) x restitution law (power p=2 = the scene's,
 power p=3, threshold u_c=0.3); LAMMPS contact time (1e-2, 3e-3, 1e-3) x timestep fraction
-(1/10, 1/20, 1/50) at the scene's interval 15 with constant e = 0.5. Without ``--full`` the
+(1/10, 1/20, 1/50) at the scene's interval 15 with constant e = 0.5, plus (unless
+``--no-long``) LAMMPS t_c = (1e-2, 3e-3, 1e-3) at dt = t_c/20 and the reference interval 30. Without ``--full`` the
 most expensive point (t_c = 1e-3, dt = t_c/50, half the cost of the whole LAMMPS grid) is
 skipped. The reference is EDMD, interval 30, no early stop, the scene's law.
 
@@ -46,12 +47,16 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--output", default=str(HERE))
     ap.add_argument("--full", action="store_true", help="include LAMMPS t_c=1e-3, dt=t_c/50")
     ap.add_argument("--keep-h5", action="store_true", help="keep the points' HDF5 files")
+    ap.add_argument("--no-long", action="store_true",
+                    help="skip the LAMMPS points at the reference interval (30)")
+    ap.add_argument("--no-run", action="store_true",
+                    help="run nothing: write the table and figure from timings.json")
     args = ap.parse_args(argv)
 
     from edmd.ensemble import run_ensemble
     from edmd.scene import Scene
     from validation.lammps_ensemble import run_lammps_ensemble
-    from validation.sweep import _phi, pareto_front, sweep_points
+    from validation.sweep import SweepPoint, _phi, _variant, pareto_front, sweep_points
 
     scene = Scene.load(args.scene)
     out = Path(args.output)
@@ -61,6 +66,16 @@ def main(argv=None) -> int:
     timings = json.loads(tfile.read_text()) if tfile.exists() else {}
     grid = sweep_points(scene, contact_times=CONTACT_TIMES, fractions=FRACTIONS,
                         intervals=INTERVALS, early_stop=(False, True), laws=LAWS)
+    if not args.no_long:
+        # LAMMPS at the reference's interval, so that the contact-time trend is not hidden
+        # by the interval (at interval 15 the small bed is still in flight at A = 7.5)
+        for t_c in CONTACT_TIMES:
+            settings = {"contact_time": t_c, "timestep_fraction": 1 / 20, "interval": max(INTERVALS)}
+            name = f"lammps-{len(grid):02d}"
+            table = {k: v for k, v in (scene.lammps or {}).items() if k != "stiffness"}
+            table.update(contact_time=t_c, timestep_fraction=1 / 20)
+            grid.append((SweepPoint(name, "lammps", settings),
+                         _variant(scene, lammps=table, interval=max(INTERVALS), name=name)))
     units = scene.ensemble.replicas * len(scene.tapping.amplitudes) * scene.tapping.taps
     skipped = []
     for p, variant in grid:
@@ -74,6 +89,10 @@ def main(argv=None) -> int:
             print(f"{p.name} {p.settings}: {p.error}", flush=True)
             continue
         path = pts / f"{p.name}.h5"
+        if key not in timings and args.no_run:
+            p.error = "not run"
+            skipped.append(p)
+            continue
         if key not in timings:
             c0, w0 = time.process_time(), time.perf_counter()
             try:
@@ -112,7 +131,8 @@ def main(argv=None) -> int:
 def label(p):
     s = p.settings
     if p.engine == "lammps":
-        return f"L t_c={s['contact_time']:g} dt=t_c/{round(1 / s['timestep_fraction'])}"
+        iv = f" T={s['interval']:g}" if "interval" in s else " T=15"
+        return f"L t_c={s['contact_time']:g} dt=t_c/{round(1 / s['timestep_fraction'])}{iv}"
     law = s["restitution"]
     lw = f"p={law['p']:g}" if law["law"] == "power" else f"thr u_c={law['u_c']:g}"
     return f"E {lw} T={s['interval']:g}{' stop' if s['stop_when_settled'] else ''}"
@@ -162,11 +182,13 @@ def write(points, scene, out: Path, timings) -> None:
             where="post", label="Pareto front")
     ax.scatter([p.seconds_per_tap for p in front], [p.deviation for p in front], s=120,
                facecolors="none", edgecolors="k", zorder=5)
-    ax.axhspan(0, 2 * se_ref, color="0.85", zorder=0, label="2 x s.e. of the reference")
+    ax.axhspan(0, 2 * se_ref, color="0.85", zorder=0, label="2 x s.e. of the reference (noise)")
     for p in ok:
         ax.annotate(label(p), (p.seconds_per_tap, p.deviation), fontsize=5.5,
                     xytext=(3, 2), textcoords="offset points")
     ax.set_xscale("log")
+    ax.set_yscale("symlog", linthresh=0.01, linscale=0.5)
+    ax.set_ylim(-0.001, 1.0)
     ax.set_xlabel("cost: CPU seconds per tap per replica (one core)")
     ax.set_ylabel(r"max$_A$ |<phi>(A) - <phi>$_{ref}$(A)|")
     ax.set_title(f"N = {scene.system.n_particles}, {scene.ensemble.replicas} replicas x "
