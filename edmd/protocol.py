@@ -148,12 +148,15 @@ class TapSeries:
 
 
 def run_taps(sim: Simulation, amplitude: float, *, taps: int, interval: float, layer_height: float = 1.0,
-             stop_when_settled: bool = False, settle_kinetic_energy: float = 1e-6,
+             stop_when_settled: bool = False, settle_kinetic_energy: float = 0.02,
              progress: Callable[[int, int], None] | None = None) -> TapSeries:
     """Tap ``taps`` times; after each tap the bed evolves for ``interval`` and is measured.
 
     With ``stop_when_settled`` the interval ends early, checked every interval/50, once the
     kinetic energy per sphere falls below ``settle_kinetic_energy`` (a speed/accuracy option).
+    The default, 0.02, sits above the default law's residual rattling (~0.01 per sphere) and is
+    reached ~8 time units after a tap at A = 8 (docs/engine.md); a threshold below the law's
+    residual level never ends an interval early.
     ``progress(taps_done, events_in_last_interval)`` is called after each tap.
     """
     if isinstance(taps, bool) or not isinstance(taps, (int, np.integer)) or taps < 0:

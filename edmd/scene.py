@@ -76,7 +76,7 @@ class TappingSpec:
     taps: int
     bottom_layer_height: float = 1.0
     stop_when_settled: bool = False
-    settle_kinetic_energy: float = 1e-6
+    settle_kinetic_energy: float = 0.02  # per sphere; the default law rattles at ~0.01
 
 
 @dataclass(frozen=True)
@@ -433,7 +433,7 @@ def _parse(data: dict[str, Any], source: str) -> Scene:
         taps=t.integer("taps", minimum=1),
         bottom_layer_height=t.number("bottom_layer_height", 1.0, positive=True),
         stop_when_settled=t.boolean("stop_when_settled", False),
-        settle_kinetic_energy=t.number("settle_kinetic_energy", 1e-6, positive=True),
+        settle_kinetic_energy=t.number("settle_kinetic_energy", 0.02, positive=True),
     )
     t.finish()
 

@@ -26,14 +26,20 @@ from typing import Sequence
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-def _amplitude_list(text: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--amplitudes must be comma-separated numbers, got {text!r}") from None
-    if not vals:
-        raise argparse.ArgumentTypeError("--amplitudes must list at least one amplitude")
-    return vals
+def _numbers(flag: str):
+    """An argparse type for FLAG's comma-separated list of numbers."""
+    def parse(text: str) -> list[float]:
+        try:
+            vals = [float(x) for x in text.split(",") if x.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be comma-separated numbers, got {text!r}") from None
+        if not vals:
+            raise argparse.ArgumentTypeError(f"{flag} must list at least one number")
+        return vals
+    return parse
+
+
+_amplitude_list = _numbers("--amplitudes")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -109,6 +115,14 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--replicas", type=int)
     w.add_argument("--taps", type=int)
     w.add_argument("--amplitudes", type=_amplitude_list)
+    w.add_argument("--intervals", type=_numbers("--intervals"), default=None,
+                   help="EDMD tap intervals to sweep, e.g. 30,15,10 (default: the scene's)")
+    w.add_argument("--laws", default=None,
+                   help='EDMD restitution laws to sweep, as JSON: \'[{"law": "power", "e0": 0.5, "u0": 1, "p": 3}]\'')
+    w.add_argument("--contact-times", type=_numbers("--contact-times"), default=None,
+                   help="LAMMPS contact times (default 1e-2,3e-3,1e-3)")
+    w.add_argument("--timestep-fractions", type=_numbers("--timestep-fractions"), default=None,
+                   help="LAMMPS dt / t_c (default 0.1,0.05,0.02)")
 
     s = sub.add_parser("scene", help="validate a scene and print its effective canonical TOML")
     s.add_argument("scene")
@@ -229,7 +243,28 @@ def _cmd_sweep(args, argv) -> int:
         from validation.sweep import run_sweep
     except ImportError as exc:
         raise RuntimeError(f"validation.sweep is not available in this build ({exc})") from None
-    run_sweep(_load_scene(args), args.output)
+    grid = {}
+    if args.intervals:
+        grid["intervals"] = args.intervals
+    if args.contact_times:
+        grid["contact_times"] = args.contact_times
+    if args.timestep_fractions:
+        grid["fractions"] = args.timestep_fractions
+    if args.laws:
+        import json
+
+        try:
+            laws = json.loads(args.laws)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--laws is not valid JSON ({exc}): {args.laws!r}") from None
+        if not isinstance(laws, list) or not all(isinstance(x, dict) for x in laws):
+            raise ValueError(f"--laws must be a JSON list of restitution tables, got {args.laws!r}")
+        from edmd import Restitution
+
+        for table in laws:  # fail before any point runs, naming the bad table
+            Restitution.from_mapping(table)
+        grid["laws"] = laws
+    run_sweep(_load_scene(args), args.output, **grid)
     print(f"tapsuite: sweep written to {args.output}/")
     return EXIT_OK
 

@@ -77,7 +77,7 @@ def test_defaults_are_filled_and_settle_time_defaults_to_interval():
     assert s.preparation.settle_time == 5.0 == s.tapping.interval
     assert s.tapping.bottom_layer_height == 1.0
     assert s.tapping.stop_when_settled is False
-    assert s.tapping.settle_kinetic_energy == 1e-6
+    assert s.tapping.settle_kinetic_energy == 0.02
     assert s.system.gravity == 1.0
     assert s.tapping.amplitudes == (4.5, 6.0)  # ints accepted as floats
     assert isinstance(s.tapping.amplitudes[1], float)

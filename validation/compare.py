@@ -207,7 +207,8 @@ class EngineComparison:
                 spearman[m] = {"rho": float(rho), "p": float(p)}
                 verdicts.append({
                     "claim": f"the <phi>(A) trends of {la} and {lb} have the same ranking ({m})",
-                    "holds": bool(rho >= 0.8), "detail": f"Spearman rho = {rho:.3g} (p = {p:.2g})",
+                    "holds": bool(rho >= 0.8 - 1e-9),  # exact rho is a ratio of small integers
+                    "detail": f"Spearman rho = {rho:.3g} (p = {p:.2g})",
                 })
             else:
                 spearman[m] = None
