@@ -308,9 +308,10 @@ def _progress_bar(total: int, initial: int, quiet: bool, desc: str, unit: str):
                 dynamic_ncols=True, smoothing=0.05)
 
 
-def _units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[tuple[float, int], tuple]]:
-    """Missing units, replica-major, so an interrupted run has every amplitude equally far."""
-    text = scene.to_toml()
+def pending_units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[float, int, int, int]]:
+    """Missing units as (amplitude, replica, replica seed, snapshot every K taps or 0),
+    replica-major, so an interrupted run has every amplitude equally far. Both engines'
+    runners walk the same units."""
     snap = scene.snapshots
     snap_amps = set(scene.snapshot_amplitudes())
     for r in range(scene.ensemble.replicas):
@@ -319,7 +320,13 @@ def _units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[t
             if completed[a][r]:
                 continue
             every = snap.every if (snap is not None and r in snap.replicas and a in snap_amps) else 0
-            yield (a, r), (text, a, r, seed, every)
+            yield a, r, seed, every
+
+
+def _units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[tuple[float, int], tuple]]:
+    text = scene.to_toml()
+    for a, r, seed, every in pending_units(scene, completed):
+        yield (a, r), (text, a, r, seed, every)
 
 
 def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resume: bool = False,

@@ -123,17 +123,11 @@ def open_lammps_store(scene, output, *, resume: bool = False, force: bool = Fals
 
 
 def _units(scene, completed):
-    from edmd.scene import replica_seed
+    from edmd.ensemble import pending_units
 
     text = scene.to_toml()
-    snap = scene.snapshots
-    snap_amps = set(scene.snapshot_amplitudes())
-    for r in range(scene.ensemble.replicas):
-        seed = replica_seed(scene.ensemble.seed, r)
-        for a in scene.tapping.amplitudes:
-            if not completed[a][r]:
-                every = snap.every if (snap is not None and r in snap.replicas and a in snap_amps) else 0
-                yield (a, r), (text, a, r, int(seed), str(scene.source), every)
+    for a, r, seed, every in pending_units(scene, completed):
+        yield (a, r), (text, a, r, int(seed), str(scene.source), every)
 
 
 def _partition_batches(scene, completed, partitions: int, workdir: Path):
