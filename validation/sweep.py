@@ -160,6 +160,17 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
     return points
 
 
+def json_safe(o):
+    """o with non-finite floats as None (JSON has no NaN), through dicts and lists."""
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: json_safe(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [json_safe(v) for v in o]
+    return o
+
+
 def _write(points, scene, out: Path) -> None:
     import matplotlib
     matplotlib.use("Agg", force=False)
@@ -172,16 +183,7 @@ def _write(points, scene, out: Path) -> None:
            "cost": "wall seconds per tap per replica, one process",
            "points": [dataclasses.asdict(p) for p in points]}
 
-    def clean(o):
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, list):
-            return [clean(v) for v in o]
-        return o
-
-    (out / "sweep.json").write_text(json.dumps(clean(doc), indent=2) + "\n")
+    (out / "sweep.json").write_text(json.dumps(json_safe(doc), indent=2) + "\n")
     ok = [p for p in points if p.error is None and math.isfinite(p.deviation)]
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
     for eng, mk in (("edmd", "o"), ("lammps", "s")):

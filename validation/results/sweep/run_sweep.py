@@ -139,6 +139,8 @@ def label(p):
 
 
 def write(points, scene, out: Path, timings) -> None:
+    from validation.sweep import json_safe
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -160,16 +162,7 @@ def write(points, scene, out: Path, timings) -> None:
         d["wall_seconds_per_tap"] = t.get("wall")
         doc["points"].append(d)
 
-    def clean(o):
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, list):
-            return [clean(v) for v in o]
-        return o
-
-    (out / "sweep.json").write_text(json.dumps(clean(doc), indent=1) + "\n")
+    (out / "sweep.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
     ok = [p for p in points if p.error is None and math.isfinite(p.deviation)]
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     for eng, mk, c in (("edmd", "o", "C0"), ("lammps", "s", "C3")):
