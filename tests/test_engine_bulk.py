@@ -105,3 +105,38 @@ def test_tall_flights_grow_the_cell_grid_without_a_ceiling():
     assert sim._core.cells_z > before + 100
     assert sim.event_counts["grow"] >= 1
     assert np.all(np.isfinite(sim.positions))
+
+
+def test_absolute_time_does_not_enter_the_dynamics():
+    """Clocks restart at every advance: a bed at t = 2e8 (far beyond a 1e5-tap trajectory)
+    evolves bitwise like the same bed at t = 0. Before this, rounding of t ~ 2e6 alone left
+    overlaps of 7.5e-10 after A = 8 taps."""
+    law = Restitution("power", e0=0.5, u0=1.0, p=2.0)
+    base = small_bed(120, 12, law, all_pairs=False)
+    base.advance(5.0)
+    runs = []
+    for t0 in (0.0, 2e8):
+        state = dict(base.state(), time=np.array(t0))
+        sim = Simulation.from_state(state, box=base.box, wall=True, gravity=1.0, restitution=law)
+        for _ in range(3):
+            sim.tap(8.0, 1.0)
+            sim.advance(10.0)
+        runs.append(sim)
+    assert np.array_equal(runs[0].positions, runs[1].positions)
+    assert runs[1].time == 2e8 + 30.0
+    assert runs[1].max_overlap < 1e-12
+
+
+def test_tc_law_resumes_bitwise():
+    """The TC law reads each sphere's last collision time, which a resume carries as absolute
+    times: the continuation must still be bitwise that of the uninterrupted run."""
+    law = Restitution("tc", e=0.6, t_c=0.05)
+    a = small_bed(100, 13, law, all_pairs=False)
+    a.advance(4.0)
+    b = Simulation.from_state(a.state(), box=a.box, wall=True, gravity=1.0, restitution=law)
+    for sim in (a, b):
+        for _ in range(3):
+            sim.tap(3.0, 1.0)
+            sim.advance(3.0)
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.state()["last_collision"], b.state()["last_collision"])

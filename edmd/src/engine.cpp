@@ -239,6 +239,15 @@ void Engine::reorder() {
 }
 
 void Engine::rebuild() {
+    // Restart the clocks: all spheres are synchronised at time_, so their local clocks become
+    // 0. Absolute times are formed first and then differenced, exactly as a resume from
+    // state() does, so an interrupted run continues bitwise.
+    double now = clock0_ + time_;
+    for (auto& q : p_) q.t = 0.0;
+    for (auto& t : last_collision_) t = (clock0_ + t) - now;  // -inf stays -inf
+    virial_t0_ = (clock0_ + virial_t0_) - now;
+    clock0_ = now;
+    time_ = 0.0;
     reorder();
     std::fill(cell_head_.begin(), cell_head_.end(), -1);
     if (nl_) {
@@ -519,7 +528,7 @@ void Engine::do_pair(int i, int j, double t) {
     ++count_[i];
     ++count_[j];
     ++counts_.pair;
-    if (log_.size() < log_max_) log_.push_back({t, ext_[i], ext_[j], kPair});
+    if (log_.size() < log_max_) log_.push_back({clock0_ + t, ext_[i], ext_[j], kPair});
     note(i, j);
     predict(i);
     predict(j);
@@ -537,7 +546,7 @@ void Engine::do_wall(int i, double t) {
     last_collision_[i] = t;
     ++count_[i];
     ++counts_.wall;
-    if (log_.size() < log_max_) log_.push_back({t, ext_[i], -1, kWall});
+    if (log_.size() < log_max_) log_.push_back({clock0_ + t, ext_[i], -1, kWall});
     note(i, -1);
     predict(i);
 }
@@ -651,11 +660,11 @@ void Engine::collapse(std::uint64_t events, double t_target, bool frozen) const 
     std::ostringstream s;
     if (frozen)
         s << "zero-time event loop: restitution law " << law_.describe() << ", " << events
-          << " events, time stuck at t=" << time_ << " (target t=" << t_target
+          << " events, time stuck at t=" << clock0_ + time_ << " (target t=" << clock0_ + t_target
           << "): a sphere at rest on the wall or inelastic collapse. Spheres most involved in the last ";
     else
         s << "event cap exceeded: restitution law " << law_.describe() << " needed more than " << events
-          << " events (reached t=" << time_ << " of target t=" << t_target
+          << " events (reached t=" << clock0_ + time_ << " of target t=" << clock0_ + t_target
           << "): inelastic collapse or a law that chatters. Spheres most involved in the last ";
     s << std::min<std::size_t>(kRecent, recent_pos_) << " event slots:";
     for (std::size_t k = 0; k < top.size() && k < 8; ++k) s << " " << top[k].first << " (" << top[k].second << ")";
@@ -663,9 +672,9 @@ void Engine::collapse(std::uint64_t events, double t_target, bool frozen) const 
 }
 
 std::uint64_t Engine::advance(double dt, std::uint64_t cap) {
-    double t_end = time_ + dt;
-    if (n_ == 0) { time_ = t_end; return 0; }
+    if (n_ == 0) { time_ += dt; return 0; }
     rebuild();
+    double t_end = time_ + dt;
     std::uint64_t events = 0, frozen = 0;
     bool was_pair;
     double last = time_;
@@ -725,7 +734,7 @@ void Engine::copy_velocities(double* out) const {
     }
 }
 void Engine::copy_last_collision(double* out) const {
-    for (std::size_t e = 0; e < n_; ++e) out[e] = last_collision_[int_[e]];
+    for (std::size_t e = 0; e < n_; ++e) out[e] = clock0_ + last_collision_[int_[e]];
 }
 double Engine::kinetic_energy() const {
     double k = 0.0;

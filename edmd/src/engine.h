@@ -83,7 +83,7 @@ public:
     std::size_t tap(double amplitude, double layer_height);
 
     std::size_t size() const { return n_; }
-    double time() const { return time_; }
+    double time() const { return clock0_ + time_; }
     const Box& box() const { return box_; }
     double gravity() const { return g_; }
     const Restitution& restitution() const { return law_; }
@@ -117,7 +117,8 @@ private:
     Box box_;
     double g_;
     Restitution law_;
-    double time_;
+    double time_;        // since clock0_: every advance restarts the clocks near zero, so a
+    double clock0_ = 0.0; // 1e5-tap trajectory (t ~ 2e6) keeps the precision of its first tap
     bool all_pairs_;
 
     // caches: cells (linked lists), image counters, calendar
