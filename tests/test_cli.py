@@ -100,7 +100,8 @@ def test_trajectory_command_into_the_run_file(tmp_path):
 
 # ---------------------------------------------------------------- acceptance 2: SIGKILL, then --resume
 def test_sigkilled_run_leaves_a_readable_file_and_resume_is_bitwise_uninterrupted(tmp_path):
-    sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 40"))
+    # enough units (~10 ms each) that the interrupt lands mid-run, not in the last few
+    sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 400"))
     out, ref = tmp_path / "killed.h5", tmp_path / "ref.h5"
     cmd = [sys.executable, "-m", "tapsuite", "run", "edmd", str(sc), "-o", str(out), "--workers", "1", "--quiet"]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -240,7 +241,8 @@ def test_demo_runs_a_scene_end_to_end_into_its_folder(tmp_path):
 
 
 def test_ctrl_c_stops_cleanly_prints_how_to_resume_and_resume_finishes(tmp_path):
-    sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 40"))
+    # enough units (~10 ms each) that the interrupt lands mid-run, not in the last few
+    sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 400"))
     out = tmp_path / "int.h5"
     cmd = [sys.executable, "-m", "tapsuite", "run", "edmd", str(sc), "-o", str(out), "--workers", "2"]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
