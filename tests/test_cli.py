@@ -13,6 +13,7 @@ import pytest
 from analysis.store import open_results
 from edmd.scene import Scene
 from tapsuite.cli import main
+from tiny_scene import TINY_PHYSICS
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -22,17 +23,7 @@ name = "cli"
 [system]
 n_particles = 24
 phi_initial = 0.2
-[restitution]
-law = "tc"
-e = 0.5
-t_c = 0.001
-[preparation]
-equilibration_collisions_per_particle = 10
-settle_time = 5.0
-[tapping]
-amplitudes = [2.0, 4.0]
-interval = 5.0
-taps = 4
+""" + TINY_PHYSICS + """taps = 4
 [ensemble]
 replicas = 3
 seed = 21

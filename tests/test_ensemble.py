@@ -11,6 +11,7 @@ import edmd.ensemble
 from edmd.ensemble import EnsembleError, OutputExistsError, UnitsFailed, run_ensemble, run_unit
 from edmd.executors import PoolExecutor, SerialExecutor
 from edmd.scene import Scene, SceneError
+from tiny_scene import TINY_PHYSICS
 
 # Tiny but real: 20 spheres, 3 taps, 3 replicas x 2 amplitudes (~0.1 s a unit).
 TINY = """\
@@ -18,17 +19,7 @@ name = "tiny"
 [system]
 n_particles = 20
 phi_initial = 0.2
-[restitution]
-law = "tc"
-e = 0.5
-t_c = 0.001
-[preparation]
-equilibration_collisions_per_particle = 10
-settle_time = 5.0
-[tapping]
-amplitudes = [2.0, 4.0]
-interval = 5.0
-taps = 3
+""" + TINY_PHYSICS + """taps = 3
 [ensemble]
 replicas = 3
 seed = 11

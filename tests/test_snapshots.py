@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from edmd.snapshots import bed_box, snapshot_path, write_dump, write_dump_frame
+from tiny_scene import TINY_PHYSICS
 
 mda = pytest.importorskip("MDAnalysis")
 pytestmark = pytest.mark.filterwarnings("ignore:Guessed all Masses:UserWarning",
@@ -83,17 +84,7 @@ def test_ensemble_snapshots_match_the_stored_volumes_and_do_not_change_results(t
 [system]
 n_particles = 20
 phi_initial = 0.2
-[restitution]
-law = "tc"
-e = 0.5
-t_c = 0.001
-[preparation]
-equilibration_collisions_per_particle = 10
-settle_time = 5.0
-[tapping]
-amplitudes = [2.0, 4.0]
-interval = 5.0
-taps = 5
+""" + TINY_PHYSICS + """taps = 5
 [ensemble]
 replicas = 2
 seed = 5

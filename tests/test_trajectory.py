@@ -14,6 +14,7 @@ from analysis.store import open_results
 from edmd.ensemble import OutputExistsError, run_ensemble
 from edmd.scene import Scene, SceneError
 from edmd.trajectory import run_trajectory
+from tiny_scene import TINY_PHYSICS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,17 +22,7 @@ TEXT = """\
 [system]
 n_particles = 20
 phi_initial = 0.2
-[restitution]
-law = "tc"
-e = 0.5
-t_c = 0.001
-[preparation]
-equilibration_collisions_per_particle = 10
-settle_time = 5.0
-[tapping]
-amplitudes = [2.0, 4.0]
-interval = 5.0
-taps = 4
+""" + TINY_PHYSICS + """taps = 4
 [ensemble]
 replicas = 2
 seed = 9
