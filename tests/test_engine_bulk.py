@@ -42,12 +42,15 @@ def small_bed(n: int, seed: int, restitution: Restitution, all_pairs: bool, skin
 
 @pytest.mark.parametrize("skin", [0.0, 0.25], ids=["cells", "neighbour-lists"])
 @pytest.mark.parametrize("n,law", [(64, Restitution("power", e0=0.6, u0=1.0, p=2.0)),
-                                   (50, Restitution.elastic())])
+                                   (50, Restitution.elastic()),
+                                   (20, Restitution("power", e0=0.6, u0=1.0, p=2.0))],
+                         ids=["64-power", "50-elastic", "20-three-cells"])
 def test_cell_list_matches_all_pairs_reference(n, law, skin):
     logs = []
     for all_pairs in (False, True):
         sim = small_bed(n, 5, law, all_pairs, skin=skin)
-        assert sim.neighbour_skin == (0.0 if all_pairs else skin)
+        # a box under 3 (1 + skin) wide gains nothing from lists: N = 20 falls back to cells
+        assert sim.neighbour_skin == (0.0 if all_pairs or n == 20 else skin)
         sim.record_events(10_000)
         while len(sim.event_log()[0]) < 10_000:
             sim.advance(5.0)
@@ -60,6 +63,23 @@ def test_cell_list_matches_all_pairs_reference(n, law, skin):
     # predicted times depend only on the two spheres' states, so the match is in fact exact
     np.testing.assert_allclose(t1, t2, rtol=0, atol=1e-9)
     assert set(np.unique(e1[:, 0])) == {1, 2}, "both pair and wall events were exercised"
+
+
+def test_three_cells_per_axis_still_see_the_colliding_image():
+    """With 3 cells of 1.1 along x, spheres at x = 0.05 and 2.15 are nearer through the
+    periodic image (1.2 apart) than directly (2.1), but it is the direct pair that closes in:
+    they touch at t = 1 without either leaving its cell. A one-image kernel would miss it and
+    let them overlap; the all-pairs reference collides them at t = 1."""
+    pos = np.array([[0.05, 1.0, 1.0], [2.15, 1.0, 1.0]])
+    vel = np.array([[0.1, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    for all_pairs in (False, True):
+        sim = Simulation(pos, vel, (3.3, 3.3, 3.3), all_pairs=all_pairs)
+        sim.record_events(10)
+        sim.advance(1.02)
+        times, events = sim.event_log()
+        assert sim.event_counts["pair"] == 1, all_pairs
+        assert times[0] == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(sim.velocities[:, 0], [-1.0, 0.1], atol=1e-14)  # swapped
 
 
 def test_elastic_bed_conserves_energy_over_a_million_collisions():

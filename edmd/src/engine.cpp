@@ -1,10 +1,12 @@
 #include "engine.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <map>
 #include <sstream>
+#include <utility>
 
 namespace edmd {
 
@@ -14,6 +16,7 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // boundary even when rounding leaves a centre a few ulps outside its cell.
 constexpr double kCellMin = 1.0 + 1e-9;
 constexpr std::size_t kRecent = 4096;
+constexpr int kOneImageCells = 4;  // cells along an axis for the one-image pair kernel (setup_grid)
 
 // Round to nearest (ties to even) without a libm call: exact for |v| < 2^51, and unlike
 // std::nearbyint it inlines on baseline x86-64. Needs IEEE semantics (no -ffast-math).
@@ -84,7 +87,6 @@ Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, dou
     for (std::size_t k = 0; k < n; ++k) ext_[k] = int_[k] = static_cast<int>(k);
     ev_.assign(n, Event{kInf, -1, 0, kNone, 0});
     cross_.assign(n, Event{kInf, -1, 0, kNone, 0});
-    key_.assign(n, kInf);
     inv_lx_ = 1.0 / box_.lx; inv_ly_ = 1.0 / box_.ly; inv_lz_ = box_.wall ? 0.0 : 1.0 / box_.lz;
     heap_.resize(n); heap_pos_.resize(n);
     virial_t0_ = time;
@@ -128,6 +130,15 @@ void Engine::setup_grid() {
         wz_ = box_.lz / ncz_;
     }
     cell_head_.assign(static_cast<std::size_t>(ncx_) * ncy_ * ncz_, -1);
+    // One image per pair needs 4 cells along an axis: neighbours in adjacent cells are then at
+    // most 2 cells = half a box apart, so the nearest image now is the one that can collide
+    // before either sphere leaves its cell. With 3 cells the other image can be nearer, and
+    // a pair approaching inside its two cells would be missed; there, and with 1 cell, the
+    // kernel tries the images within two box lengths. Listed neighbours are within 1 + 2 skin
+    // now and the box is at least 3 (1 + skin) wide, so lists always need just one image.
+    bool images = !nl_ && (ncx_ < kOneImageCells || ncy_ < kOneImageCells ||
+                           (!box_.wall && ncz_ < kOneImageCells));
+    mode_ = (g_ != 0.0 ? kModeGravity : 0) | (box_.wall ? kModeWall : 0) | (images ? kModeImages : 0);
 }
 
 void Engine::grow_z(int needed) {
@@ -256,8 +267,7 @@ void Engine::rebuild() {
             place_centre(static_cast<int>(u), q.x, q.y, q.z);
         }
         for (std::size_t u = 0; u < n_; ++u) build_list(static_cast<int>(u), nbr_[u]);
-        for (std::size_t u = 0; u < n_; ++u) heap_[u] = static_cast<int>(u), heap_pos_[u] = static_cast<int>(u);
-        for (std::size_t u = 0; u < n_; ++u) ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0}, key_[u] = kInf;
+        heap_reset();
         for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
         return;
     }
@@ -276,55 +286,69 @@ void Engine::rebuild() {
         ix_[i] = iy_[i] = iz_[i] = 0;
         cell_insert(i);
     }
-    for (std::size_t u = 0; u < n_; ++u) heap_[u] = static_cast<int>(u), heap_pos_[u] = static_cast<int>(u);
-    for (std::size_t u = 0; u < n_; ++u) ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0}, key_[u] = kInf;
+    heap_reset();
     for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
 }
 
 // ---- event prediction: small free functions of the particles' own states ----
 
-void Engine::pair_event(int i, int j, Event& best) const {
-    const Particle& a = p_[i];
+template <int M>
+inline void Engine::pair_event(const Frame& f, const Particle& a, int j, Event& best) const {
+    constexpr bool kGravity = M & kModeGravity, kWall = M & kModeWall, kImages = M & kModeImages;
+    constexpr bool kCurrent = M & kModeCurrent;
     const Particle& b = p_[j];
-    // Both states are carried to the later clock; the fresher sphere needs no flight, and
-    // x + v * 0 == x exactly, so splitting the cases changes no bit of the result.
+    // Both states are carried to the later clock: the earlier sphere E flies to the later
+    // one's clock and dx = s ((E + flight) - L) with s = +1 when E is b. Negating a difference
+    // is exact, so this is bitwise (b_flown - a) or (b - a_flown), without a branch on clocks.
+    // When a is current (a.t == f.time: after its own collision) b is never the later one, so
+    // s = 1 and the nearest-image flight below is zero: the same bits, fewer operations.
     double tr, dx, dy, dz, dvz;
-    if (b.t <= a.t) {
+    if constexpr (kCurrent) {
         tr = a.t;
-        double db = a.t - b.t;
-        dx = (b.x + b.vx * db) - a.x;
-        dy = (b.y + b.vy * db) - a.y;
-        if (g_ != 0.0) {
-            dz = (b.z + (b.vz - 0.5 * g_ * db) * db) - a.z;
-            dvz = (b.vz - g_ * db) - a.vz;
+        const double d = a.t - b.t;
+        dx = (b.x + b.vx * d) - a.x;
+        dy = (b.y + b.vy * d) - a.y;
+        if constexpr (kGravity) {
+            dz = (b.z + (b.vz - 0.5 * f.g * d) * d) - a.z;
+            dvz = (b.vz - f.g * d) - a.vz;
         } else {
-            dz = (b.z + b.vz * db) - a.z;
+            dz = (b.z + b.vz * d) - a.z;
             dvz = b.vz - a.vz;
         }
     } else {
-        tr = b.t;
-        double da = b.t - a.t;
-        dx = b.x - (a.x + a.vx * da);
-        dy = b.y - (a.y + a.vy * da);
-        if (g_ != 0.0) {
-            dz = b.z - (a.z + (a.vz - 0.5 * g_ * da) * da);
-            dvz = b.vz - (a.vz - g_ * da);
+        const bool b_older = b.t <= a.t;
+        const Particle& e = b_older ? b : a;
+        const Particle& l = b_older ? a : b;
+        const double s = b_older ? 1.0 : -1.0;
+        tr = l.t;
+        const double d = l.t - e.t;
+        dx = s * ((e.x + e.vx * d) - l.x);
+        dy = s * ((e.y + e.vy * d) - l.y);
+        if constexpr (kGravity) {
+            dz = s * ((e.z + (e.vz - 0.5 * f.g * d) * d) - l.z);
+            dvz = s * ((e.vz - f.g * d) - l.vz);
         } else {
-            dz = b.z - (a.z + a.vz * da);
+            dz = s * ((e.z + e.vz * d) - l.z);
             dvz = b.vz - a.vz;
         }
     }
-    double dvx = b.vx - a.vx, dvy = b.vy - a.vy;
+    const double dvx = b.vx - a.vx, dvy = b.vy - a.vy;
     // The image is the nearest one now (not at tr: the states may be old and the spheres
-    // may have crossed the box since). With >= 3 cells along an axis a neighbour has only
+    // may have crossed the box since). With >= 4 cells along an axis a neighbour has only
     // that image in reach until the next crossing re-predicts; with one cell (small boxes,
     // the all-pairs reference) a crossing event every box length re-predicts, and the
     // images within two box lengths cover every approach until then.
-    double tn = std::max(tr, time_) - tr;
-    double mx = round_nearest((dx + dvx * tn) * inv_lx_);
-    double my = round_nearest((dy + dvy * tn) * inv_ly_);
-    double mz = box_.wall ? 0.0 : round_nearest((dz + dvz * tn) * inv_lz_);
-    int rx = ncx_ >= 3 ? 0 : 2, ry = ncy_ >= 3 ? 0 : 2, rz = (box_.wall || ncz_ >= 3) ? 0 : 2;
+    double mx, my, mz;
+    if constexpr (kCurrent) {
+        mx = round_nearest(dx * f.inv_lx);
+        my = round_nearest(dy * f.inv_ly);
+        mz = kWall ? 0.0 : round_nearest(dz * f.inv_lz);
+    } else {
+        const double tn = std::max(tr, f.time) - tr;
+        mx = round_nearest((dx + dvx * tn) * f.inv_lx);
+        my = round_nearest((dy + dvy * tn) * f.inv_ly);
+        mz = kWall ? 0.0 : round_nearest((dz + dvz * tn) * f.inv_lz);
+    }
     auto image = [&](double ex, double ey, double ez) {
         double bb = ex * dvx + ey * dvy + ez * dvz;
         if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
@@ -335,21 +359,28 @@ void Engine::pair_event(int i, int j, Event& best) const {
         } else {
             double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
             double disc = bb * bb - v2 * c;
-            if (disc < 0.0) return;
+            if (disc < 0.0) return;  // a miss
+            // The root is at least c / (-2 bb) after tr: a pair that cannot beat the best
+            // event found so far skips the square root. The margin (1e-12, against a few
+            // ulps of rounding in the root) keeps the test conservative, so the chosen event
+            // is bitwise the one a full evaluation would choose.
+            if (c > (best.t - tr) * (-2.0 * bb) * (1.0 + 1e-12)) return;
             t = tr + c / (-bb + std::sqrt(disc));
         }
-        t = std::max(t, time_);
+        t = std::max(t, f.time);
         if (t < best.t) best = Event{t, j, count_[j], kPair, 0};
     };
-    if ((rx | ry | rz) == 0) {
-        image(dx - box_.lx * mx, dy - box_.ly * my, box_.wall ? dz : dz - box_.lz * mz);
-        return;
+    if constexpr (!kImages) {
+        image(dx - f.lx * mx, dy - f.ly * my, kWall ? dz : dz - f.lz * mz);
+    } else {
+        const int rx = ncx_ >= kOneImageCells ? 0 : 2, ry = ncy_ >= kOneImageCells ? 0 : 2;
+        const int rz = (kWall || ncz_ >= kOneImageCells) ? 0 : 2;
+        for (int ox = -rx; ox <= rx; ++ox)
+            for (int oy = -ry; oy <= ry; ++oy)
+                for (int oz = -rz; oz <= rz; ++oz)
+                    image(dx - f.lx * (mx + ox), dy - f.ly * (my + oy),
+                          kWall ? dz : dz - f.lz * (mz + oz));
     }
-    for (int ox = -rx; ox <= rx; ++ox)
-        for (int oy = -ry; oy <= ry; ++oy)
-            for (int oz = -rz; oz <= rz; ++oz)
-                image(dx - box_.lx * (mx + ox), dy - box_.ly * (my + oy),
-                      box_.wall ? dz : dz - box_.lz * (mz + oz));
 }
 
 void Engine::wall_event(int i, Event& best) const {
@@ -448,31 +479,72 @@ void Engine::cell_event(int i, Event& best) const {
 }
 
 int Engine::stencil(int i, int* xs, int& nx, int* ys, int& ny, int* zs, int& nz) const {
+    // neighbours along a periodic axis, wrapped without an integer division
+    auto wrapped = [](int k, int d, int n) { k += d; return k < 0 ? k + n : (k >= n ? k - n : k); };
     nx = ny = nz = 0;
     for (int d = -1; d <= 1; ++d) {
-        if (ncx_ > 1 || d == 0) xs[nx++] = (kx_[i] + d + ncx_) % ncx_;
-        if (ncy_ > 1 || d == 0) ys[ny++] = (ky_[i] + d + ncy_) % ncy_;
+        if (ncx_ > 1 || d == 0) xs[nx++] = wrapped(kx_[i], d, ncx_);
+        if (ncy_ > 1 || d == 0) ys[ny++] = wrapped(ky_[i], d, ncy_);
         if (box_.wall) {
             int kz = kz_[i] + d;
             if (kz >= 0 && kz < ncz_) zs[nz++] = kz;
         } else if (ncz_ > 1 || d == 0) {
-            zs[nz++] = (kz_[i] + d + ncz_) % ncz_;
+            zs[nz++] = wrapped(kz_[i], d, ncz_);
         }
     }
     return nx * ny * nz;
 }
 
+// The kernels work on a local copy of the best event and of the box constants: through a
+// reference the compiler would have to reload every member after each candidate.
+template <int M>
 void Engine::scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const {
-    for (int a = 0; a < nz; ++a)
-        for (int b = 0; b < ny; ++b)
-            for (int c = 0; c < nx; ++c)
-                for (int j = cell_head_[cell_index(xs[c], ys[b], zs[a])]; j >= 0; j = next_[j])
-                    if (j != i) pair_event(i, j, best);
+    const Frame f = frame();
+    const Particle& a = p_[i];
+    Event b = best;
+    for (int u = 0; u < nz; ++u)
+        for (int v = 0; v < ny; ++v)
+            for (int w = 0; w < nx; ++w)
+                for (int j = cell_head_[cell_index(xs[w], ys[v], zs[u])]; j >= 0; j = next_[j])
+                    if (j != i) pair_event<M>(f, a, j, b);
+    best = b;
+}
+
+template <int M>
+void Engine::predict_pairs(int i, Event& best) const {
+    if (all_pairs_) {
+        const Frame f = frame();
+        const Particle& a = p_[i];
+        Event b = best;
+        for (std::size_t j = 0; j < n_; ++j)
+            if (static_cast<int>(j) != i) pair_event<M>(f, a, static_cast<int>(j), b);
+        best = b;
+    } else if (nl_) {
+        const Frame f = frame();
+        const Particle& a = p_[i];
+        Event b = best;
+        for (int j : nbr_[i]) pair_event<M>(f, a, j, b);
+        best = b;
+    } else {
+        int xs[3], ys[3], zs[3], nx, ny, nz;
+        stencil(i, xs, nx, ys, ny, zs, nz);
+        scan<M>(i, xs, nx, ys, ny, zs, nz, best);
+    }
+}
+
+namespace {
+template <class Fn, std::size_t... K, class Make>
+constexpr std::array<Fn, sizeof...(K)> kernel_table(std::index_sequence<K...>, Make make) {
+    return {make(std::integral_constant<int, static_cast<int>(K)>{})...};
+}
+}  // namespace
+
+int Engine::kernel_mode(int i) const {
+    return mode_ | (p_[i].t == time_ ? kModeCurrent : 0);
 }
 
 void Engine::schedule(int i) {
-    key_[i] = std::min(ev_[i].t, cross_[i].t);
-    heap_fix(i);
+    heap_fix(i, std::min(ev_[i].t, cross_[i].t));
 }
 
 void Engine::predict(int i) {
@@ -481,16 +553,11 @@ void Engine::predict(int i) {
     Event c{kInf, -1, 0, kNone, 0};
     cell_event(i, c);
     cross_[i] = c;
-    if (all_pairs_) {
-        for (std::size_t j = 0; j < n_; ++j)
-            if (static_cast<int>(j) != i) pair_event(i, static_cast<int>(j), best);
-    } else if (nl_) {
-        for (int j : nbr_[i]) pair_event(i, j, best);
-    } else {
-        int xs[3], ys[3], zs[3], nx, ny, nz;
-        stencil(i, xs, nx, ys, ny, zs, nz);
-        scan(i, xs, nx, ys, ny, zs, nz, best);
-    }
+    // one kernel per geometry and clock state, so the kernel's tests fold away at compile time
+    using Fn = void (Engine::*)(int, Event&) const;
+    static constexpr auto table = kernel_table<Fn>(std::make_index_sequence<kModeCount>{},
+                                                   [](auto m) -> Fn { return &Engine::predict_pairs<decltype(m)::value>; });
+    (this->*table[kernel_mode(i)])(i, best);
     ev_[i] = best;
     schedule(i);
 }
@@ -619,14 +686,19 @@ void Engine::do_cell(int i, int dir) {
         zs[0] = (kz_[i] + step + ncz_) % ncz_, nz = 1;
     }
     Event best = ev_[i];
-    if (any) scan(i, xs, nx, ys, ny, zs, nz, best);
+    if (any) {
+        using Fn = void (Engine::*)(int, const int*, int, const int*, int, const int*, int, Event&) const;
+        static constexpr auto table = kernel_table<Fn>(std::make_index_sequence<kModeCount>{},
+                                                       [](auto m) -> Fn { return &Engine::scan<decltype(m)::value>; });
+        (this->*table[kernel_mode(i)])(i, xs, nx, ys, ny, zs, nz, best);
+    }
     ev_[i] = best;
     schedule(i);
 }
 
 bool Engine::step(double t_end, bool& was_pair) {
     was_pair = false;
-    int i = heap_[0];
+    int i = heap_[0].index;
     if (cross_[i].t <= ev_[i].t) {
         if (!(cross_[i].t <= t_end)) return false;
         time_ = cross_[i].t;
@@ -762,28 +834,38 @@ double Engine::mean_z() const {
 
 // ---- calendar ----
 
-void Engine::heap_swap(std::size_t a, std::size_t b) {
-    std::swap(heap_[a], heap_[b]);
-    heap_pos_[heap_[a]] = static_cast<int>(a);
-    heap_pos_[heap_[b]] = static_cast<int>(b);
+void Engine::heap_reset() {
+    for (std::size_t u = 0; u < n_; ++u) {
+        heap_[u] = HeapNode{kInf, static_cast<int>(u)};
+        heap_pos_[u] = static_cast<int>(u);
+        ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0};
+    }
 }
 
-void Engine::heap_fix(int i) {
+// Re-key sphere i by moving the hole it leaves up or down. Nodes carry their keys, so a
+// comparison is one load from the heap array rather than two dependent ones.
+void Engine::heap_fix(int i, double key) {
+    const HeapNode node{key, i};
     std::size_t k = static_cast<std::size_t>(heap_pos_[i]);
+    const std::size_t n = n_;
+    auto move = [&](std::size_t to, std::size_t from) {
+        heap_[to] = heap_[from];
+        heap_pos_[heap_[to].index] = static_cast<int>(to);
+    };
     while (k > 0) {
         std::size_t parent = (k - 1) / 2;
-        if (!heap_less(heap_[k], heap_[parent])) break;
-        heap_swap(k, parent);
+        if (!heap_less(node, heap_[parent])) break;
+        move(k, parent);
         k = parent;
     }
-    for (;;) {
-        std::size_t l = 2 * k + 1, r = l + 1, m = k;
-        if (l < n_ && heap_less(heap_[l], heap_[m])) m = l;
-        if (r < n_ && heap_less(heap_[r], heap_[m])) m = r;
-        if (m == k) break;
-        heap_swap(k, m);
+    for (std::size_t l = 2 * k + 1; l < n; l = 2 * k + 1) {
+        std::size_t m = l + static_cast<std::size_t>(l + 1 < n && heap_less(heap_[l + 1], heap_[l]));
+        if (!heap_less(heap_[m], node)) break;
+        move(k, m);
         k = m;
     }
+    heap_[k] = node;
+    heap_pos_[i] = static_cast<int>(k);
 }
 
 }  // namespace edmd

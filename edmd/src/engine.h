@@ -130,9 +130,10 @@ private:
     std::vector<int> ext_, int_;  // storage order <-> the caller's order (see reorder())
     std::vector<Event> ev_;     // earliest collision (pair or wall) of each sphere
     std::vector<Event> cross_;  // its next cell crossing (kept apart so a crossing only scans the new face)
-    std::vector<double> key_;   // calendar key: min(ev_.t, cross_.t)
     double inv_lx_ = 1, inv_ly_ = 1, inv_lz_ = 1;
-    std::vector<int> heap_, heap_pos_;
+    struct HeapNode { double key; int index; };  // key: min(ev_.t, cross_.t) of sphere index
+    std::vector<HeapNode> heap_;
+    std::vector<int> heap_pos_;
 
     // neighbour lists (nl_): list centres, the cells index the centres instead of the spheres
     bool nl_ = false;
@@ -161,11 +162,19 @@ private:
     void cell_remove(int i);
     void grow_z(int needed_layers);
 
+    // flags of the pair kernel: geometry (fixed per engine) and whether the predicted sphere's
+    // clock is the current time (see predict)
+    enum : int { kModeGravity = 1, kModeWall = 2, kModeImages = 4, kModeCurrent = 8, kModeCount = 16 };
+    int mode_ = 0;
+    struct Frame { double lx, ly, lz, inv_lx, inv_ly, inv_lz, time, g; };
+    Frame frame() const { return {box_.lx, box_.ly, box_.lz, inv_lx_, inv_ly_, inv_lz_, time_, g_}; }
+    int kernel_mode(int i) const;
     void predict(int i);
     int stencil(int i, int* xs, int& nx, int* ys, int& ny, int* zs, int& nz) const;
-    void scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const;
+    template <int M> void scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const;
+    template <int M> void predict_pairs(int i, Event& best) const;
+    template <int M> void pair_event(const Frame& f, const Particle& a, int j, Event& best) const;
     void schedule(int i);
-    void pair_event(int i, int j, Event& best) const;
     void wall_event(int i, Event& best) const;
     void cell_event(int i, Event& best) const;
 
@@ -180,11 +189,11 @@ private:
     void note(std::int32_t i, std::int32_t j);
 
     // indexed min-heap over particles, ordered by (event time, particle index)
-    bool heap_less(int a, int b) const {
-        return key_[a] < key_[b] || (key_[a] == key_[b] && a < b);
+    static bool heap_less(const HeapNode& a, const HeapNode& b) {
+        return a.key < b.key || (a.key == b.key && a.index < b.index);
     }
-    void heap_fix(int i);
-    void heap_swap(std::size_t a, std::size_t b);
+    void heap_reset();
+    void heap_fix(int i, double key);
 };
 
 // Random sequential insertion of n non-overlapping unit spheres in a periodic cube of
