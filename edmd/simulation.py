@@ -9,11 +9,12 @@ import numpy as np
 from . import _core
 from .restitution import Restitution
 
-#: Neighbour-list skins chosen when none is given (benchmarks/bench_engine.py, callgrind counts in
-#: docs/performance.md): the settled bed costs half the instructions with lists of skin 0.25;
-#: a dense bulk fluid (phi > 0.35) ~40 % fewer with 0.3; a dilute fluid is cheaper on cells.
+#: Neighbour-list skins chosen when none is given (CPU-time scans in docs/performance.md): the
+#: settled bed runs twice as fast on lists of skin 0.25 as on cells; a dense bulk fluid
+#: (phi > 0.35) is fastest with 0.45 (flat within 3 % from 0.4 to 0.5); a dilute fluid is
+#: cheaper on cells. The skin changes the cost only: trajectories are bitwise the same.
 BED_SKIN = 0.25
-DENSE_BULK_SKIN = 0.3
+DENSE_BULK_SKIN = 0.45
 DENSE_BULK_PHI = 0.35
 
 #: Default cap on events in one advance: far above any healthy interval, low enough to stop a

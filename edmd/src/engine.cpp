@@ -7,6 +7,9 @@
 #include <map>
 #include <sstream>
 #include <utility>
+#if defined(__SSE2__)
+#include <immintrin.h>
+#endif
 
 namespace edmd {
 
@@ -23,6 +26,17 @@ constexpr int kOneImageCells = 4;  // cells along an axis for the one-image pair
 inline double round_nearest(double v) {
     constexpr double kMagic = 6755399441055744.0;  // 1.5 * 2^52
     return (v + kMagic) - kMagic;
+}
+
+// sqrt(max(x, 0)) without a branch: compilers turn std::max before a square root into a
+// jump round it, which the branch-free pair kernel must not have.
+inline double sqrt_clamped(double x) {
+#if defined(__SSE2__)
+    __m128d v = _mm_max_sd(_mm_set_sd(x), _mm_setzero_pd());
+    return _mm_cvtsd_f64(_mm_sqrt_sd(v, v));
+#else
+    return std::sqrt(std::max(x, 0.0));
+#endif
 }
 
 // Wrap into [0, l): idempotent, so wrapping a wrapped state changes nothing.
@@ -81,7 +95,7 @@ Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, dou
     }
     next_.assign(n, -1); prev_.assign(n, -1); cell_of_.assign(n, -1);
     kx_.assign(n, 0); ky_.assign(n, 0); kz_.assign(n, 0);
-    ix_.assign(n, 0); iy_.assign(n, 0); iz_.assign(n, 0);
+    img_.assign(n, Frames{0, 0, 0});
     count_.assign(n, 0);
     ext_.resize(n); int_.resize(n);
     for (std::size_t k = 0; k < n; ++k) ext_[k] = int_[k] = static_cast<int>(k);
@@ -112,6 +126,7 @@ void Engine::setup_grid() {
     }
     if (nl_) {
         cx_.assign(n_, 0.0); cy_.assign(n_, 0.0); cz_.assign(n_, 0.0);
+        wc_.assign(n_, Centre{0.0, 0.0, 0.0});
         nbr_.assign(n_, {});
         mark_.assign(n_, 0);
     }
@@ -138,7 +153,8 @@ void Engine::setup_grid() {
     // now and the box is at least 3 (1 + skin) wide, so lists always need just one image.
     bool images = !nl_ && (ncx_ < kOneImageCells || ncy_ < kOneImageCells ||
                            (!box_.wall && ncz_ < kOneImageCells));
-    mode_ = (g_ != 0.0 ? kModeGravity : 0) | (box_.wall ? kModeWall : 0) | (images ? kModeImages : 0);
+    mode_ = (g_ != 0.0 ? kModeGravity : 0) | (box_.wall ? kModeWall : 0) | (images ? kModeImages : 0) |
+            (nl_ ? kModeLists : 0);
 }
 
 void Engine::grow_z(int needed) {
@@ -192,33 +208,63 @@ void Engine::sync_all(double t) {
 void Engine::place_centre(int i, double x, double y, double z) {
     cx_[i] = x; cy_[i] = y; cz_[i] = z;
     // cells index the wrapped centre; the centre itself stays in the sphere's own frame
-    kx_[i] = std::min(ncx_ - 1, static_cast<int>(wrap(x, box_.lx) / wx_));
-    ky_[i] = std::min(ncy_ - 1, static_cast<int>(wrap(y, box_.ly) / wy_));
+    Centre& w = wc_[i];
+    w = {wrap(x, box_.lx), wrap(y, box_.ly), box_.wall ? z : wrap(z, box_.lz)};
+    kx_[i] = std::min(ncx_ - 1, static_cast<int>(w.x / wx_));
+    ky_[i] = std::min(ncy_ - 1, static_cast<int>(w.y / wy_));
     if (box_.wall) {
         int kz = std::max(0, static_cast<int>(z / wz_));
         if (kz >= ncz_) grow_z(kz + 2);
         kz_[i] = kz;
     } else {
-        kz_[i] = std::min(ncz_ - 1, static_cast<int>(wrap(z, box_.lz) / wz_));
+        kz_[i] = std::min(ncz_ - 1, static_cast<int>(w.z / wz_));
     }
     cell_insert(i);
 }
 
-void Engine::build_list(int i, std::vector<int>& out) {
+// A listed pair's image in the spheres' own (unwrapped) frames. Frames never wrap during an
+// advance, and listed spheres stay within 1 + 2 skin < L / 2 of each other, so it is the
+// nearest image now for as long as the entry lives: the kernel needs no rounding.
+Engine::Neighbour Engine::listed(int i, int j) const {
+    auto image = [](double d, double inv) { return static_cast<int>(round_nearest(d * inv)); };
+    return {j, image(cx_[j] - cx_[i], inv_lx_), image(cy_[j] - cy_[i], inv_ly_),
+            box_.wall ? 0 : image(cz_[j] - cz_[i], inv_lz_)};
+}
+
+void Engine::build_list(int i, std::vector<Neighbour>& out) {
+    // Lists need >= 3 cells per periodic axis (setup_grid), so each stencil cell is distinct
+    // and a cell that wraps round the box carries its image as a shift of the wrapped centres.
     out.clear();
-    int xs[3], ys[3], zs[3], nx, ny, nz;
-    stencil(i, xs, nx, ys, ny, zs, nz);
-    for (int a = 0; a < nz; ++a)
-        for (int b = 0; b < ny; ++b)
-            for (int c = 0; c < nx; ++c)
-                for (int j = cell_head_[cell_index(xs[c], ys[b], zs[a])]; j >= 0; j = next_[j]) {
-                    if (j == i) continue;
-                    double dx = cx_[j] - cx_[i], dy = cy_[j] - cy_[i], dz = cz_[j] - cz_[i];
-                    dx -= box_.lx * round_nearest(dx * inv_lx_);
-                    dy -= box_.ly * round_nearest(dy * inv_ly_);
-                    if (!box_.wall) dz -= box_.lz * round_nearest(dz * inv_lz_);
-                    if (dx * dx + dy * dy + dz * dz <= reach2_) out.push_back(j);
+    struct Span { int k[3]; double shift[3]; int n; };
+    auto span = [](int k, int n, double l, bool periodic) {
+        Span s{};
+        for (int d = -1; d <= 1; ++d) {
+            int c = k + d;
+            double shift = 0.0;
+            if (c < 0) { if (!periodic) continue; c += n; shift = -l; }
+            else if (c >= n) { if (!periodic) continue; c -= n; shift = l; }
+            s.k[s.n] = c, s.shift[s.n] = shift, ++s.n;
+        }
+        return s;
+    };
+    const Span sx = span(kx_[i], ncx_, box_.lx, true), sy = span(ky_[i], ncy_, box_.ly, true);
+    const Span sz = span(kz_[i], ncz_, box_.lz, !box_.wall);
+    const Centre ci = wc_[i];
+    const double reach2 = reach2_;
+    for (int a = 0; a < sz.n; ++a) {
+        const double oz = sz.shift[a] - ci.z;
+        for (int b = 0; b < sy.n; ++b) {
+            const double oy = sy.shift[b] - ci.y;
+            for (int c = 0; c < sx.n; ++c) {
+                const double ox = sx.shift[c] - ci.x;
+                for (int j = cell_head_[cell_index(sx.k[c], sy.k[b], sz.k[a])]; j >= 0; j = next_[j]) {
+                    const Centre& cj = wc_[j];
+                    double dx = cj.x + ox, dy = cj.y + oy, dz = cj.z + oz;
+                    if (dx * dx + dy * dy + dz * dz <= reach2 && j != i) out.push_back(listed(i, j));
                 }
+            }
+        }
+    }
 }
 
 void Engine::reorder() {
@@ -283,7 +329,7 @@ void Engine::rebuild() {
         } else {
             kz_[i] = std::min(ncz_ - 1, static_cast<int>(q.z / wz_));
         }
-        ix_[i] = iy_[i] = iz_[i] = 0;
+        img_[i] = Frames{0, 0, 0};
         cell_insert(i);
     }
     heap_reset();
@@ -293,9 +339,9 @@ void Engine::rebuild() {
 // ---- event prediction: small free functions of the particles' own states ----
 
 template <int M>
-inline void Engine::pair_event(const Frame& f, const Particle& a, int j, Event& best) const {
+inline void Engine::pair_event(const Frame& f, const Particle& a, int j, Best& best, const Neighbour* nb) const {
     constexpr bool kGravity = M & kModeGravity, kWall = M & kModeWall, kImages = M & kModeImages;
-    constexpr bool kCurrent = M & kModeCurrent;
+    constexpr bool kCurrent = M & kModeCurrent, kLists = M & kModeLists;
     const Particle& b = p_[j];
     // Both states are carried to the later clock: the earlier sphere E flies to the later
     // one's clock and dx = s ((E + flight) - L) with s = +1 when E is b. Negating a difference
@@ -339,7 +385,9 @@ inline void Engine::pair_event(const Frame& f, const Particle& a, int j, Event& 
     // the all-pairs reference) a crossing event every box length re-predicts, and the
     // images within two box lengths cover every approach until then.
     double mx, my, mz;
-    if constexpr (kCurrent) {
+    if constexpr (kLists) {
+        mx = nb->mx, my = nb->my, mz = nb->mz;
+    } else if constexpr (kCurrent) {
         mx = round_nearest(dx * f.inv_lx);
         my = round_nearest(dy * f.inv_ly);
         mz = kWall ? 0.0 : round_nearest(dz * f.inv_lz);
@@ -349,26 +397,23 @@ inline void Engine::pair_event(const Frame& f, const Particle& a, int j, Event& 
         my = round_nearest((dy + dvy * tn) * f.inv_ly);
         mz = kWall ? 0.0 : round_nearest((dz + dvz * tn) * f.inv_lz);
     }
+    const double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
     auto image = [&](double ex, double ey, double ez) {
-        double bb = ex * dvx + ey * dvy + ez * dvz;
-        if (bb >= 0.0) return;  // receding (or at rest): never an event, even if overlapping
-        double c = ex * ex + ey * ey + ez * ez - 1.0;
-        double t;
-        if (c <= 0.0) {
-            t = tr;  // overlapping by rounding and approaching: collide at once
-        } else {
-            double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
-            double disc = bb * bb - v2 * c;
-            if (disc < 0.0) return;  // a miss
-            // The root is at least c / (-2 bb) after tr: a pair that cannot beat the best
-            // event found so far skips the square root. The margin (1e-12, against a few
-            // ulps of rounding in the root) keeps the test conservative, so the chosen event
-            // is bitwise the one a full evaluation would choose.
-            if (c > (best.t - tr) * (-2.0 * bb) * (1.0 + 1e-12)) return;
-            t = tr + c / (-bb + std::sqrt(disc));
-        }
-        t = std::max(t, f.time);
-        if (t < best.t) best = Event{t, j, count_[j], kPair, 0};
+        const double bb = ex * dvx + ey * dvy + ez * dvz;
+        const double c = ex * ex + ey * ey + ez * ez - 1.0;
+        // Branch-free: whether a candidate approaches, and whether it then meets or misses,
+        // follows no pattern a branch predictor can learn, so every candidate takes the same
+        // path and selects keep the real events, with roots bitwise the branchy ones'.
+        // c <= 0 (overlapping by rounding and approaching) collides at once; bb >= 0
+        // (receding or at rest) never does, even if overlapping; disc < 0 misses.
+        const double disc = bb * bb - v2 * c;
+        const double root = tr + c / (-bb + sqrt_clamped(disc));
+        const bool hit = (bb < 0.0) & ((c <= 0.0) | (disc >= 0.0));
+        double t = std::max(c <= 0.0 ? tr : root, f.time);
+        t = hit ? t : kInf;
+        const bool better = t < best.t;
+        best.t = better ? t : best.t;
+        best.j = better ? j : best.j;
     };
     if constexpr (!kImages) {
         image(dx - f.lx * mx, dy - f.ly * my, kWall ? dz : dz - f.lz * mz);
@@ -449,10 +494,10 @@ void Engine::cell_event(int i, Event& best) const {
         double t = time_ + std::max(0.0, (bound - x) / v);
         if (t < best.t) best = Event{t, -1, 0, kCell, static_cast<std::int8_t>(v > 0.0 ? axis + 1 : -(axis + 1))};
     };
-    linear(x, q.vx, kx_[i], ix_[i], wx_, box_.lx, 0);
-    linear(y, q.vy, ky_[i], iy_[i], wy_, box_.ly, 1);
+    linear(x, q.vx, kx_[i], img_[i].x, wx_, box_.lx, 0);
+    linear(y, q.vy, ky_[i], img_[i].y, wy_, box_.ly, 1);
     if (!box_.wall) {
-        linear(z, vz, kz_[i], iz_[i], wz_, box_.lz, 2);
+        linear(z, vz, kz_[i], img_[i].z, wz_, box_.lz, 2);
         return;
     }
     if (all_pairs_) return;
@@ -478,58 +523,51 @@ void Engine::cell_event(int i, Event& best) const {
     if (t < best.t) best = Event{t, -1, 0, kCell, dir};
 }
 
-int Engine::stencil(int i, int* xs, int& nx, int* ys, int& ny, int* zs, int& nz) const {
+Engine::Stencil Engine::stencil(int i) const {
+    Stencil st{};
     // neighbours along a periodic axis, wrapped without an integer division
     auto wrapped = [](int k, int d, int n) { k += d; return k < 0 ? k + n : (k >= n ? k - n : k); };
-    nx = ny = nz = 0;
     for (int d = -1; d <= 1; ++d) {
-        if (ncx_ > 1 || d == 0) xs[nx++] = wrapped(kx_[i], d, ncx_);
-        if (ncy_ > 1 || d == 0) ys[ny++] = wrapped(ky_[i], d, ncy_);
+        if (ncx_ > 1 || d == 0) st.x[st.nx++] = wrapped(kx_[i], d, ncx_);
+        if (ncy_ > 1 || d == 0) st.y[st.ny++] = wrapped(ky_[i], d, ncy_);
         if (box_.wall) {
             int kz = kz_[i] + d;
-            if (kz >= 0 && kz < ncz_) zs[nz++] = kz;
+            if (kz >= 0 && kz < ncz_) st.z[st.nz++] = kz;
         } else if (ncz_ > 1 || d == 0) {
-            zs[nz++] = wrapped(kz_[i], d, ncz_);
+            st.z[st.nz++] = wrapped(kz_[i], d, ncz_);
         }
     }
-    return nx * ny * nz;
+    return st;
 }
 
 // The kernels work on a local copy of the best event and of the box constants: through a
 // reference the compiler would have to reload every member after each candidate.
 template <int M>
-void Engine::scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const {
+void Engine::scan(int i, const Stencil& st, Event& best) const {
     const Frame f = frame();
     const Particle& a = p_[i];
-    Event b = best;
-    for (int u = 0; u < nz; ++u)
-        for (int v = 0; v < ny; ++v)
-            for (int w = 0; w < nx; ++w)
-                for (int j = cell_head_[cell_index(xs[w], ys[v], zs[u])]; j >= 0; j = next_[j])
-                    if (j != i) pair_event<M>(f, a, j, b);
-    best = b;
+    Best b{best.t, -1};
+    for (int u = 0; u < st.nz; ++u)
+        for (int v = 0; v < st.ny; ++v)
+            for (int w = 0; w < st.nx; ++w)
+                for (int j = cell_head_[cell_index(st.x[w], st.y[v], st.z[u])]; j >= 0; j = next_[j])
+                    if (j != i) pair_event<M>(f, a, j, b, nullptr);
+    if (b.j >= 0) best = Event{b.t, b.j, count_[b.j], kPair, 0};
 }
 
 template <int M>
 void Engine::predict_pairs(int i, Event& best) const {
+    if (!all_pairs_ && !nl_) return scan<M>(i, stencil(i), best);
+    const Frame f = frame();
+    const Particle& a = p_[i];
+    Best b{best.t, -1};
     if (all_pairs_) {
-        const Frame f = frame();
-        const Particle& a = p_[i];
-        Event b = best;
         for (std::size_t j = 0; j < n_; ++j)
-            if (static_cast<int>(j) != i) pair_event<M>(f, a, static_cast<int>(j), b);
-        best = b;
-    } else if (nl_) {
-        const Frame f = frame();
-        const Particle& a = p_[i];
-        Event b = best;
-        for (int j : nbr_[i]) pair_event<M>(f, a, j, b);
-        best = b;
+            if (static_cast<int>(j) != i) pair_event<M>(f, a, static_cast<int>(j), b, nullptr);
     } else {
-        int xs[3], ys[3], zs[3], nx, ny, nz;
-        stencil(i, xs, nx, ys, ny, zs, nz);
-        scan<M>(i, xs, nx, ys, ny, zs, nz, best);
+        for (const Neighbour& nb : nbr_[i]) pair_event<M>(f, a, nb.j, b, &nb);
     }
+    if (b.j >= 0) best = Event{b.t, b.j, count_[b.j], kPair, 0};
 }
 
 namespace {
@@ -625,20 +663,20 @@ void Engine::do_exit(int i) {
     cell_remove(i);
     place_centre(i, q.x + q.vx * dt, q.y + q.vy * dt, z);
     // new list; keep the relation symmetric: j lists i exactly when i lists j
-    std::vector<int> fresh;
+    std::vector<Neighbour>& fresh = scratch_;  // its buffer cycles with the lists': no allocation
     build_list(i, fresh);
-    std::vector<int>& old = nbr_[i];
+    std::vector<Neighbour>& old = nbr_[i];
     ++epoch_;
-    for (int j : fresh) mark_[j] = epoch_;
-    for (int k : old)
-        if (mark_[k] != epoch_) {
-            auto& lk = nbr_[k];
-            lk.erase(std::find(lk.begin(), lk.end(), i));
+    for (const Neighbour& nb : fresh) mark_[nb.j] = epoch_;
+    for (const Neighbour& nb : old)
+        if (mark_[nb.j] != epoch_) {
+            auto& lk = nbr_[nb.j];
+            lk.erase(std::find_if(lk.begin(), lk.end(), [i](const Neighbour& e) { return e.j == i; }));
         }
     ++epoch_;
-    for (int k : old) mark_[k] = epoch_;
-    for (int j : fresh)
-        if (mark_[j] != epoch_) nbr_[j].push_back(i);
+    for (const Neighbour& nb : old) mark_[nb.j] = epoch_;
+    for (const Neighbour& nb : fresh)
+        if (mark_[nb.j] != epoch_) nbr_[nb.j].push_back({i, -nb.mx, -nb.my, -nb.mz});
     old.swap(fresh);
     ++counts_.cell;
     predict(i);
@@ -651,19 +689,19 @@ void Engine::do_cell(int i, int dir) {
     int step = dir > 0 ? 1 : -1;
     if (axis == 0) {
         kx_[i] += step;
-        if (kx_[i] == ncx_) kx_[i] = 0, ++ix_[i];
-        else if (kx_[i] < 0) kx_[i] = ncx_ - 1, --ix_[i];
+        if (kx_[i] == ncx_) kx_[i] = 0, ++img_[i].x;
+        else if (kx_[i] < 0) kx_[i] = ncx_ - 1, --img_[i].x;
     } else if (axis == 1) {
         ky_[i] += step;
-        if (ky_[i] == ncy_) ky_[i] = 0, ++iy_[i];
-        else if (ky_[i] < 0) ky_[i] = ncy_ - 1, --iy_[i];
+        if (ky_[i] == ncy_) ky_[i] = 0, ++img_[i].y;
+        else if (ky_[i] < 0) ky_[i] = ncy_ - 1, --img_[i].y;
     } else if (box_.wall) {
         kz_[i] += step;
         if (kz_[i] >= ncz_) grow_z(kz_[i] + 2);
     } else {
         kz_[i] += step;
-        if (kz_[i] == ncz_) kz_[i] = 0, ++iz_[i];
-        else if (kz_[i] < 0) kz_[i] = ncz_ - 1, --iz_[i];
+        if (kz_[i] == ncz_) kz_[i] = 0, ++img_[i].z;
+        else if (kz_[i] < 0) kz_[i] = ncz_ - 1, --img_[i].z;
     }
     cell_insert(i);
     ++counts_.cell;
@@ -672,25 +710,26 @@ void Engine::do_cell(int i, int dir) {
     Event c{kInf, -1, 0, kNone, 0};
     cell_event(i, c);
     cross_[i] = c;
-    int xs[3], ys[3], zs[3], nx, ny, nz;
-    stencil(i, xs, nx, ys, ny, zs, nz);
-    int face[1];
+    Stencil st = stencil(i);
     bool any = true;
-    if (axis == 0) face[0] = (kx_[i] + step + ncx_) % ncx_, nx = 1, std::copy(face, face + 1, xs);
-    else if (axis == 1) face[0] = (ky_[i] + step + ncy_) % ncy_, ny = 1, std::copy(face, face + 1, ys);
+    auto face = [step](int* ks, int& n) {  // the stencil's end in the direction of travel
+        ks[0] = ks[step > 0 ? n - 1 : 0], n = 1;
+    };
+    if (axis == 0) face(st.x, st.nx);
+    else if (axis == 1) face(st.y, st.ny);
     else if (box_.wall) {
         int kz = kz_[i] + step;
         any = kz >= 0 && kz < ncz_;
-        zs[0] = kz, nz = 1;
+        st.z[0] = kz, st.nz = 1;
     } else {
-        zs[0] = (kz_[i] + step + ncz_) % ncz_, nz = 1;
+        face(st.z, st.nz);
     }
     Event best = ev_[i];
     if (any) {
-        using Fn = void (Engine::*)(int, const int*, int, const int*, int, const int*, int, Event&) const;
+        using Fn = void (Engine::*)(int, const Stencil&, Event&) const;
         static constexpr auto table = kernel_table<Fn>(std::make_index_sequence<kModeCount>{},
                                                        [](auto m) -> Fn { return &Engine::scan<decltype(m)::value>; });
-        (this->*table[kernel_mode(i)])(i, xs, nx, ys, ny, zs, nz, best);
+        (this->*table[kernel_mode(i)])(i, st, best);
     }
     ev_[i] = best;
     schedule(i);

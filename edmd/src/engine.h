@@ -125,7 +125,9 @@ private:
     int ncx_ = 1, ncy_ = 1, ncz_ = 1;
     double wx_ = 1, wy_ = 1, wz_ = 1;
     std::vector<int> cell_head_, next_, prev_, cell_of_;
-    std::vector<int> kx_, ky_, kz_, ix_, iy_, iz_;
+    std::vector<int> kx_, ky_, kz_;
+    struct Frames { int x, y, z; };  // box lengths a sphere has crossed since the last rebuild
+    std::vector<Frames> img_;
     std::vector<std::uint32_t> count_;
     std::vector<int> ext_, int_;  // storage order <-> the caller's order (see reorder())
     std::vector<Event> ev_;     // earliest collision (pair or wall) of each sphere
@@ -139,7 +141,11 @@ private:
     bool nl_ = false;
     double skin_ = 0.0, half_ = 0.0, reach2_ = 1.0;
     std::vector<double> cx_, cy_, cz_;
-    std::vector<std::vector<int>> nbr_;
+    struct Centre { double x, y, z; };
+    std::vector<Centre> wc_;       // the centres wrapped into the box, for building lists
+    struct Neighbour { int j, mx, my, mz; };  // a listed sphere and its image (see listed())
+    std::vector<std::vector<Neighbour>> nbr_;
+    std::vector<Neighbour> scratch_;
     std::vector<std::uint32_t> mark_;
     std::uint32_t epoch_ = 0;
 
@@ -164,16 +170,19 @@ private:
 
     // flags of the pair kernel: geometry (fixed per engine) and whether the predicted sphere's
     // clock is the current time (see predict)
-    enum : int { kModeGravity = 1, kModeWall = 2, kModeImages = 4, kModeCurrent = 8, kModeCount = 16 };
+    enum : int { kModeGravity = 1, kModeWall = 2, kModeImages = 4, kModeCurrent = 8, kModeLists = 16,
+                 kModeCount = 32 };
     int mode_ = 0;
     struct Frame { double lx, ly, lz, inv_lx, inv_ly, inv_lz, time, g; };
     Frame frame() const { return {box_.lx, box_.ly, box_.lz, inv_lx_, inv_ly_, inv_lz_, time_, g_}; }
     int kernel_mode(int i) const;
     void predict(int i);
-    int stencil(int i, int* xs, int& nx, int* ys, int& ny, int* zs, int& nz) const;
-    template <int M> void scan(int i, const int* xs, int nx, const int* ys, int ny, const int* zs, int nz, Event& best) const;
+    struct Stencil { int x[3], y[3], z[3], nx, ny, nz; };
+    Stencil stencil(int i) const;  // the 27 cells (fewer at the wall or with one cell per axis)
+    template <int M> void scan(int i, const Stencil& st, Event& best) const;
     template <int M> void predict_pairs(int i, Event& best) const;
-    template <int M> void pair_event(const Frame& f, const Particle& a, int j, Event& best) const;
+    struct Best { double t; int j; };  // the earliest pair event so far (j = -1: none yet)
+    template <int M> void pair_event(const Frame& f, const Particle& a, int j, Best& best, const Neighbour* nb) const;
     void schedule(int i);
     void wall_event(int i, Event& best) const;
     void cell_event(int i, Event& best) const;
@@ -183,7 +192,8 @@ private:
     void do_cell(int i, int axis);
     void do_exit(int i);
     void place_centre(int i, double x, double y, double z);
-    void build_list(int i, std::vector<int>& out);
+    Neighbour listed(int i, int j) const;
+    void build_list(int i, std::vector<Neighbour>& out);
     bool step(double t_end, bool& was_pair);  // false when the next event is beyond t_end
     [[noreturn]] void collapse(std::uint64_t events, double t_target, bool frozen) const;
     void note(std::int32_t i, std::int32_t j);
