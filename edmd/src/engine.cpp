@@ -11,6 +11,14 @@
 #include <immintrin.h>
 #endif
 
+// The pair kernel is the hot loop's body: inlined into each of its loops, whatever the
+// compiler's size heuristics say (GCC left the clock-generic list variant as a call).
+#if defined(__GNUC__)
+#define EDMD_INLINE inline __attribute__((always_inline))
+#else
+#define EDMD_INLINE inline
+#endif
+
 namespace edmd {
 
 namespace {
@@ -225,7 +233,7 @@ void Engine::place_centre(int i, double x, double y, double z) {
 // A listed pair's image in the spheres' own (unwrapped) frames. Frames never wrap during an
 // advance, and listed spheres stay within 1 + 2 skin < L / 2 of each other, so it is the
 // nearest image now for as long as the entry lives: the kernel needs no rounding.
-Engine::Neighbour Engine::listed(int i, int j) const {
+EDMD_INLINE Engine::Neighbour Engine::listed(int i, int j) const {
     auto image = [](double d, double inv) { return static_cast<int>(round_nearest(d * inv)); };
     return {j, image(cx_[j] - cx_[i], inv_lx_), image(cy_[j] - cy_[i], inv_ly_),
             box_.wall ? 0 : image(cz_[j] - cz_[i], inv_lz_)};
@@ -339,7 +347,7 @@ void Engine::rebuild() {
 // ---- event prediction: small free functions of the particles' own states ----
 
 template <int M>
-inline void Engine::pair_event(const Frame& f, const Particle& a, int j, Best& best, const Neighbour* nb) const {
+EDMD_INLINE void Engine::pair_event(const Frame& f, const Particle& a, int j, Best& best, const Neighbour* nb) const {
     constexpr bool kGravity = M & kModeGravity, kWall = M & kModeWall, kImages = M & kModeImages;
     constexpr bool kCurrent = M & kModeCurrent, kLists = M & kModeLists;
     const Particle& b = p_[j];
@@ -487,19 +495,23 @@ void Engine::cell_event(int i, Event& best) const {
     }
     // a face of the sphere's cell (with one cell along an axis: every box length, which only
     // re-predicts; see pair_event on images)
+    // (by selects: which face comes first is as unpredictable as the pair kernel's outcomes)
+    double bt = best.t;
+    int ba = 0;
     auto linear = [&](double x, double v, int k, int image, double w, double l, int axis) {
-        if (v == 0.0) return;
         double lo = k * w + image * l;
         double bound = v > 0.0 ? lo + w : lo;
         double t = time_ + std::max(0.0, (bound - x) / v);
-        if (t < best.t) best = Event{t, -1, 0, kCell, static_cast<std::int8_t>(v > 0.0 ? axis + 1 : -(axis + 1))};
+        t = v == 0.0 ? kInf : t;  // (and a 0 / 0 above is harmless)
+        bool better = t < bt;
+        bt = better ? t : bt;
+        ba = better ? (v > 0.0 ? axis + 1 : -(axis + 1)) : ba;
     };
     linear(x, q.vx, kx_[i], img_[i].x, wx_, box_.lx, 0);
     linear(y, q.vy, ky_[i], img_[i].y, wy_, box_.ly, 1);
-    if (!box_.wall) {
-        linear(z, vz, kz_[i], img_[i].z, wz_, box_.lz, 2);
-        return;
-    }
+    if (!box_.wall) linear(z, vz, kz_[i], img_[i].z, wz_, box_.lz, 2);
+    if (ba != 0) best = Event{bt, -1, 0, kCell, static_cast<std::int8_t>(ba)};
+    if (!box_.wall) return;
     if (all_pairs_) return;
     double lo = kz_[i] * wz_, hi = lo + wz_;
     double tau = kInf;
