@@ -135,7 +135,9 @@ void Engine::setup_grid() {
     if (nl_) {
         cx_.assign(n_, 0.0); cy_.assign(n_, 0.0); cz_.assign(n_, 0.0);
         wc_.assign(n_, Centre{0.0, 0.0, 0.0});
-        nbr_.assign(n_, {});
+        list_cap_ = 16;
+        list_pool_.assign(n_ * list_cap_, Neighbour{});
+        list_len_.assign(n_, 0);
         mark_.assign(n_, 0);
     }
     ncx_ = all_pairs_ ? 1 : ncells(box_.lx);
@@ -230,6 +232,39 @@ void Engine::place_centre(int i, double x, double y, double z) {
     cell_insert(i);
 }
 
+// Lists live in one pool, list_cap_ slots per sphere in storage order, so the spatial
+// reorder of the spheres orders their lists too and no list is ever allocated on its own
+// (separately allocated lists scatter over the heap as they are rebuilt; at N = 16000 that
+// cost a third of the bed's speed). A list that outgrows its slots doubles them all.
+void Engine::list_grow(std::size_t needed) {
+    std::size_t cap = list_cap_;
+    while (cap < needed) cap *= 2;
+    std::vector<Neighbour> pool(n_ * cap);
+    for (std::size_t u = 0; u < n_; ++u)
+        std::copy_n(list_pool_.begin() + u * list_cap_, list_len_[u], pool.begin() + u * cap);
+    list_pool_.swap(pool);
+    list_cap_ = cap;
+}
+
+void Engine::list_assign(int i, const std::vector<Neighbour>& entries) {
+    if (entries.size() > list_cap_) list_grow(entries.size());
+    std::copy(entries.begin(), entries.end(), list_pool_.begin() + static_cast<std::size_t>(i) * list_cap_);
+    list_len_[i] = static_cast<int>(entries.size());
+}
+
+void Engine::list_push(int i, Neighbour entry) {
+    if (static_cast<std::size_t>(list_len_[i]) == list_cap_) list_grow(list_cap_ + 1);
+    list_pool_[static_cast<std::size_t>(i) * list_cap_ + list_len_[i]++] = entry;
+}
+
+void Engine::list_erase(int i, int j) {  // order kept: it decides exact ties, as before
+    Neighbour* l = list_pool_.data() + static_cast<std::size_t>(i) * list_cap_;
+    Neighbour* end = l + list_len_[i];
+    Neighbour* at = std::find_if(l, end, [j](const Neighbour& e) { return e.j == j; });
+    std::copy(at + 1, end, at);
+    --list_len_[i];
+}
+
 // A listed pair's image in the spheres' own (unwrapped) frames. Frames never wrap during an
 // advance, and listed spheres stay within 1 + 2 skin < L / 2 of each other, so it is the
 // nearest image now for as long as the entry lives: the kernel needs no rounding.
@@ -320,7 +355,10 @@ void Engine::rebuild() {
             const Particle& q = p_[u];
             place_centre(static_cast<int>(u), q.x, q.y, q.z);
         }
-        for (std::size_t u = 0; u < n_; ++u) build_list(static_cast<int>(u), nbr_[u]);
+        for (std::size_t u = 0; u < n_; ++u) {
+            build_list(static_cast<int>(u), scratch_);
+            list_assign(static_cast<int>(u), scratch_);
+        }
         heap_reset();
         for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
         return;
@@ -577,7 +615,9 @@ void Engine::predict_pairs(int i, Event& best) const {
         for (std::size_t j = 0; j < n_; ++j)
             if (static_cast<int>(j) != i) pair_event<M>(f, a, static_cast<int>(j), b, nullptr);
     } else {
-        for (const Neighbour& nb : nbr_[i]) pair_event<M>(f, a, nb.j, b, &nb);
+        const Neighbour* list = list_begin(i);
+        for (const Neighbour* nb = list, *end = list + list_len_[i]; nb != end; ++nb)
+            pair_event<M>(f, a, nb->j, b, nb);
     }
     if (b.j >= 0) best = Event{b.t, b.j, count_[b.j], kPair, 0};
 }
@@ -675,21 +715,19 @@ void Engine::do_exit(int i) {
     cell_remove(i);
     place_centre(i, q.x + q.vx * dt, q.y + q.vy * dt, z);
     // new list; keep the relation symmetric: j lists i exactly when i lists j
-    std::vector<Neighbour>& fresh = scratch_;  // its buffer cycles with the lists': no allocation
+    std::vector<Neighbour>& fresh = scratch_;
     build_list(i, fresh);
-    std::vector<Neighbour>& old = nbr_[i];
+    const Neighbour* old = list_begin(i);
+    const int n_old = list_len_[i];
     ++epoch_;
     for (const Neighbour& nb : fresh) mark_[nb.j] = epoch_;
-    for (const Neighbour& nb : old)
-        if (mark_[nb.j] != epoch_) {
-            auto& lk = nbr_[nb.j];
-            lk.erase(std::find_if(lk.begin(), lk.end(), [i](const Neighbour& e) { return e.j == i; }));
-        }
+    for (int k = 0; k < n_old; ++k)
+        if (mark_[old[k].j] != epoch_) list_erase(old[k].j, i);
     ++epoch_;
-    for (const Neighbour& nb : old) mark_[nb.j] = epoch_;
+    for (int k = 0; k < n_old; ++k) mark_[old[k].j] = epoch_;
     for (const Neighbour& nb : fresh)
-        if (mark_[nb.j] != epoch_) nbr_[nb.j].push_back({i, -nb.mx, -nb.my, -nb.mz});
-    old.swap(fresh);
+        if (mark_[nb.j] != epoch_) list_push(nb.j, {i, -nb.mx, -nb.my, -nb.mz});
+    list_assign(i, fresh);
     ++counts_.cell;
     predict(i);
 }

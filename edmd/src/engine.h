@@ -144,8 +144,15 @@ private:
     struct Centre { double x, y, z; };
     std::vector<Centre> wc_;       // the centres wrapped into the box, for building lists
     struct Neighbour { int j, mx, my, mz; };  // a listed sphere and its image (see listed())
-    std::vector<std::vector<Neighbour>> nbr_;
+    std::vector<Neighbour> list_pool_;  // list_cap_ entries per sphere (see list_grow)
+    std::vector<int> list_len_;
+    std::size_t list_cap_ = 0;
     std::vector<Neighbour> scratch_;
+    const Neighbour* list_begin(int i) const { return list_pool_.data() + static_cast<std::size_t>(i) * list_cap_; }
+    void list_grow(std::size_t needed);
+    void list_assign(int i, const std::vector<Neighbour>& entries);
+    void list_push(int i, Neighbour entry);
+    void list_erase(int i, int j);
     std::vector<std::uint32_t> mark_;
     std::uint32_t epoch_ = 0;
 
