@@ -28,6 +28,7 @@ import numpy as np
 
 from edmd.ensemble import (PER_TAP, EnsembleError, Interrupted, RunSummary, _progress_bar, _tap_kwargs,
                            checkpoint_state, open_store, prepare_scene_bed)
+from edmd.interrupts import sigint_flag
 from edmd.scene import Scene, SceneError, replica_seed
 
 __all__ = ["run_trajectory", "restore"]
@@ -89,38 +90,41 @@ def run_trajectory(scene: Scene, output: str | os.PathLike, amplitude: float, *,
             f"(N = {scene.system.n_particles}, chunks of {spec.chunk_taps})")
         bar = _progress_bar(spec.taps, max(rows - 1, 0), quiet, f"trajectory A={a:g}", "tap")
         chunks = 0
-        try:
-            if ckpt is None:
-                sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, spec.replica))
-                rows = 0
-            else:
-                sim = restore(scene, ckpt)
-            while rows < total_rows:
-                done_taps = max(rows - 1, 0)
-                n = min(spec.chunk_taps, spec.taps - done_taps)
-                series = run_taps(sim, a, taps=n, **kw)
-                arrays = {k: np.asarray(getattr(series, k)) for k in PER_TAP}
-                if rows > 0:  # index 0 repeats the last committed row
-                    arrays = {k: v[1:] for k, v in arrays.items()}
-                state = checkpoint_state(sim)
-                store.write_trajectory_chunk(a, rows, checkpoint=state, **arrays)
-                rows += len(arrays["volumes"])
-                # Rebuild at every boundary, exactly as a resumed run does.
-                sim = restore(scene, state)
-                summary.units_run += n
-                summary.taps += n
-                summary.events += int(np.sum(arrays["events"][1:] if done_taps == 0 else arrays["events"]))
-                summary.wall_seconds = time.perf_counter() - t0
-                bar.update(n)
-                bar.set_postfix_str(f"{summary.events_per_second:.3g} events/s", refresh=False)
-                chunks += 1
-                if stop_after_chunks is not None and chunks >= stop_after_chunks:
-                    break
-        except KeyboardInterrupt:
-            bar.close()
-            raise Interrupted(f"interrupted: {max(store.trajectory_rows(a) - 1, 0)} of {spec.taps} taps are "
-                              f"safely in {output}; to finish: {resume_hint or 'rerun with resume=True'}",
-                              max(store.trajectory_rows(a) - 1, 0), spec.taps) from None
+        with sigint_flag() as stop:
+            try:
+                if ckpt is None:
+                    sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, spec.replica))
+                    rows = 0
+                else:
+                    sim = restore(scene, ckpt)
+                while rows < total_rows:
+                    done_taps = max(rows - 1, 0)
+                    n = min(spec.chunk_taps, spec.taps - done_taps)
+                    series = run_taps(sim, a, taps=n, **kw)
+                    arrays = {k: np.asarray(getattr(series, k)) for k in PER_TAP}
+                    if rows > 0:  # index 0 repeats the last committed row
+                        arrays = {k: v[1:] for k, v in arrays.items()}
+                    state = checkpoint_state(sim)
+                    store.write_trajectory_chunk(a, rows, checkpoint=state, **arrays)
+                    rows += len(arrays["volumes"])
+                    # Rebuild at every boundary, exactly as a resumed run does.
+                    sim = restore(scene, state)
+                    summary.units_run += n
+                    summary.taps += n
+                    summary.events += int(np.sum(arrays["events"][1:] if done_taps == 0 else arrays["events"]))
+                    summary.wall_seconds = time.perf_counter() - t0
+                    bar.update(n)
+                    bar.set_postfix_str(f"{summary.events_per_second:.3g} events/s", refresh=False)
+                    chunks += 1
+                    if stop_after_chunks is not None and chunks >= stop_after_chunks:
+                        break
+                    if stop.is_set():  # the KeyboardInterrupt itself may have been swallowed
+                        raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                bar.close()
+                raise Interrupted(f"interrupted: {max(store.trajectory_rows(a) - 1, 0)} of {spec.taps} taps are "
+                                  f"safely in {output}; to finish: {resume_hint or 'rerun with resume=True'}",
+                                  max(store.trajectory_rows(a) - 1, 0), spec.taps) from None
         bar.close()
         summary.wall_seconds = time.perf_counter() - t0
         return summary
