@@ -110,7 +110,6 @@ Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, dou
     ev_.assign(n, Event{kInf, -1, 0, kNone, 0});
     cross_.assign(n, Event{kInf, -1, 0, kNone, 0});
     inv_lx_ = 1.0 / box_.lx; inv_ly_ = 1.0 / box_.ly; inv_lz_ = box_.wall ? 0.0 : 1.0 / box_.lz;
-    heap_.resize(n); heap_pos_.resize(n);
     virial_t0_ = time;
     setup_grid();
     for (auto& q : p_) {  // the stored state is always wrapped into the box
@@ -359,8 +358,9 @@ void Engine::rebuild() {
             build_list(static_cast<int>(u), scratch_);
             list_assign(static_cast<int>(u), scratch_);
         }
-        heap_reset();
+        calendar_reset();
         for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
+        calendar_.finish(time_);
         return;
     }
     for (std::size_t u = 0; u < n_; ++u) {
@@ -378,8 +378,9 @@ void Engine::rebuild() {
         img_[i] = Frames{0, 0, 0};
         cell_insert(i);
     }
-    heap_reset();
+    calendar_reset();
     for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
+    calendar_.finish(time_);
 }
 
 // ---- event prediction: small free functions of the particles' own states ----
@@ -634,7 +635,7 @@ int Engine::kernel_mode(int i) const {
 }
 
 void Engine::schedule(int i) {
-    heap_fix(i, std::min(ev_[i].t, cross_[i].t));
+    calendar_.set(i, std::min(ev_[i].t, cross_[i].t));
 }
 
 void Engine::predict(int i) {
@@ -787,7 +788,7 @@ void Engine::do_cell(int i, int dir) {
 
 bool Engine::step(double t_end, bool& was_pair) {
     was_pair = false;
-    int i = heap_[0].index;
+    int i = calendar_.top();
     if (cross_[i].t <= ev_[i].t) {
         if (!(cross_[i].t <= t_end)) return false;
         time_ = cross_[i].t;
@@ -923,38 +924,9 @@ double Engine::mean_z() const {
 
 // ---- calendar ----
 
-void Engine::heap_reset() {
-    for (std::size_t u = 0; u < n_; ++u) {
-        heap_[u] = HeapNode{kInf, static_cast<int>(u)};
-        heap_pos_[u] = static_cast<int>(u);
-        ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0};
-    }
-}
-
-// Re-key sphere i by moving the hole it leaves up or down. Nodes carry their keys, so a
-// comparison is one load from the heap array rather than two dependent ones.
-void Engine::heap_fix(int i, double key) {
-    const HeapNode node{key, i};
-    std::size_t k = static_cast<std::size_t>(heap_pos_[i]);
-    const std::size_t n = n_;
-    auto move = [&](std::size_t to, std::size_t from) {
-        heap_[to] = heap_[from];
-        heap_pos_[heap_[to].index] = static_cast<int>(to);
-    };
-    while (k > 0) {
-        std::size_t parent = (k - 1) / 2;
-        if (!heap_less(node, heap_[parent])) break;
-        move(k, parent);
-        k = parent;
-    }
-    for (std::size_t l = 2 * k + 1; l < n; l = 2 * k + 1) {
-        std::size_t m = l + static_cast<std::size_t>(l + 1 < n && heap_less(heap_[l + 1], heap_[l]));
-        if (!heap_less(heap_[m], node)) break;
-        move(k, m);
-        k = m;
-    }
-    heap_[k] = node;
-    heap_pos_[i] = static_cast<int>(k);
+void Engine::calendar_reset() {
+    calendar_.begin(n_);
+    for (std::size_t u = 0; u < n_; ++u) ev_[u] = cross_[u] = Event{kInf, -1, 0, kNone, 0};
 }
 
 }  // namespace edmd

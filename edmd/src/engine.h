@@ -26,6 +26,8 @@
 #include <string>
 #include <vector>
 
+#include "calendar.h"
+
 namespace edmd {
 
 enum class Law : int { Constant = 0, Threshold = 1, Power = 2, TC = 3 };
@@ -133,9 +135,7 @@ private:
     std::vector<Event> ev_;     // earliest collision (pair or wall) of each sphere
     std::vector<Event> cross_;  // its next cell crossing (kept apart so a crossing only scans the new face)
     double inv_lx_ = 1, inv_ly_ = 1, inv_lz_ = 1;
-    struct HeapNode { double key; int index; };  // key: min(ev_.t, cross_.t) of sphere index
-    std::vector<HeapNode> heap_;
-    std::vector<int> heap_pos_;
+    Calendar calendar_;         // key of sphere i: min(ev_[i].t, cross_[i].t)
 
     // neighbour lists (nl_): list centres, the cells index the centres instead of the spheres
     bool nl_ = false;
@@ -205,12 +205,7 @@ private:
     [[noreturn]] void collapse(std::uint64_t events, double t_target, bool frozen) const;
     void note(std::int32_t i, std::int32_t j);
 
-    // indexed min-heap over particles, ordered by (event time, particle index)
-    static bool heap_less(const HeapNode& a, const HeapNode& b) {
-        return a.key < b.key || (a.key == b.key && a.index < b.index);
-    }
-    void heap_reset();
-    void heap_fix(int i, double key);
+    void calendar_reset();  // all events cleared; keys recorded until calendar_.finish()
 };
 
 // Random sequential insertion of n non-overlapping unit spheres in a periodic cube of
