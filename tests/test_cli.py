@@ -236,8 +236,11 @@ def test_ctrl_c_stops_cleanly_prints_how_to_resume_and_resume_finishes(tmp_path)
     sc = write_scene(tmp_path, SCENE.replace("replicas = 3", "replicas = 400"))
     out = tmp_path / "int.h5"
     cmd = [sys.executable, "-m", "tapsuite", "run", "edmd", str(sc), "-o", str(out), "--workers", "2"]
+    # Ctrl-C as in a terminal: a shell starts background jobs (CI may run us as one) with
+    # SIGINT ignored, which the child would inherit
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:

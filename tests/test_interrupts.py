@@ -5,7 +5,18 @@ import signal
 import sys
 import time
 
+import pytest
+
 from edmd.interrupts import sigint_flag
+
+
+@pytest.fixture(autouse=True)
+def default_sigint():
+    """Python's own SIGINT handler, as in a terminal. (A shell starts background jobs with
+    SIGINT ignored, and then the guard rightly leaves it ignored.)"""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 class _SignalsFromFinalizer:
@@ -23,6 +34,15 @@ def test_ctrl_c_inside_a_finalizer_is_lost_as_an_exception_but_kept_by_the_flag(
         assert stop.is_set()
     assert swallowed == [KeyboardInterrupt]  # Python ignored the exception: only the flag knows
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_an_ignored_sigint_stays_ignored():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with sigint_flag() as stop:
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+    assert not stop.is_set()
 
 
 def test_ctrl_c_still_raises_keyboard_interrupt():
