@@ -330,40 +330,6 @@ def _units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[t
         yield (a, r), (text, a, r, seed, every)
 
 
-def _run_units(scene: Scene, executor, store, completed: dict, snapdir, summary: RunSummary,
-               failures: list, bar, log: Callable, t0: float, stop_after: int | None, stop) -> None:
-    """Write every unit the executor returns; a Ctrl-C seen only by ``stop`` ends it too."""
-    from edmd.snapshots import bed_box, snapshot_path, write_dump
-
-    for (a, r), res, err in executor.imap_unordered(run_unit, _units(scene, completed)):
-        if err is not None:
-            if isinstance(err, SceneError):  # the scene itself is wrong: stop now
-                raise err
-            failures.append((a, r, f"{type(err).__name__}: {err}"))
-            msg = f"tapsuite: unit A={a:g} replica {r} failed: {type(err).__name__}: {str(err)[:300]}"
-            if bar.disable:
-                log(msg)
-            else:
-                bar.write(msg, file=sys.stderr)
-            continue
-        frames = res.pop("frames", None)
-        if frames:
-            path = snapshot_path(snapdir, a, r)
-            write_dump(path, [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
-            summary.snapshot_files.append(path)
-        store.write_replica(a, r, **{k: res[k] for k in PER_TAP + extra_fields(scene)})
-        summary.units_run += 1
-        summary.events += int(np.sum(res["events"][1:]))
-        summary.taps += scene.tapping.taps
-        summary.wall_seconds = time.perf_counter() - t0
-        bar.update(1)
-        bar.set_postfix_str(f"{summary.events_per_second:.3g} events/s", refresh=False)
-        if stop_after is not None and summary.units_run >= stop_after:
-            break
-        if stop.is_set():  # the KeyboardInterrupt itself may have been swallowed
-            raise KeyboardInterrupt
-
-
 def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resume: bool = False,
                  force: bool = False, quiet: bool = False, log: Callable = print,
                  resume_hint: str | None = None, stop_after: int | None = None) -> RunSummary:
@@ -374,6 +340,7 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
     Raises :class:`Interrupted` on Ctrl-C after closing the file cleanly.
     """
     from edmd.executors import SerialExecutor
+    from edmd.snapshots import bed_box, snapshot_path, write_dump
 
     executor = executor or SerialExecutor()
     store, resumed = open_store(scene, output, resume=resume, force=force, log=log)
@@ -397,26 +364,51 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
         bar = _progress_bar(total, before, quiet, "replicas", "unit")
         failures: list = []
         t0 = time.perf_counter()
-        try:
-            with sigint_flag() as stop:
-                _run_units(scene, executor, store, completed, snapdir, summary, failures, bar, log, t0,
-                           stop_after, stop)
-        except KeyboardInterrupt:
-            bar.close()
-            executor.close(cancel=True)
-            done = before + summary.units_run
-            hint = resume_hint or "rerun with resume=True"
-            raise Interrupted(f"interrupted: {done} of {total} units are safely in {output}; "
-                              f"to finish: {hint}", done, total) from None
-        except Exception as exc:
-            bar.close()
-            executor.close(cancel=True)
-            if isinstance(exc, SceneError):  # the engine rejected the scene: name the real file
-                raise SceneError(str(exc).replace("<work unit scene>", str(scene.source))) from None
-            if isinstance(exc, EnsembleError):
-                raise
-            raise EnsembleError(f"a work unit failed ({type(exc).__name__}: {exc}); "
-                                f"{before + summary.units_run} of {total} units are in {output}") from exc
+        with sigint_flag() as stop:
+            try:
+                for (a, r), res, err in executor.imap_unordered(run_unit, _units(scene, completed)):
+                    if err is not None:
+                        if isinstance(err, SceneError):  # the scene itself is wrong: stop now
+                            raise err
+                        failures.append((a, r, f"{type(err).__name__}: {err}"))
+                        msg = f"tapsuite: unit A={a:g} replica {r} failed: {type(err).__name__}: {str(err)[:300]}"
+                        if bar.disable:
+                            log(msg)
+                        else:
+                            bar.write(msg, file=sys.stderr)
+                        continue
+                    frames = res.pop("frames", None)
+                    if frames:
+                        path = snapshot_path(snapdir, a, r)
+                        write_dump(path, [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
+                        summary.snapshot_files.append(path)
+                    store.write_replica(a, r, **{k: res[k] for k in PER_TAP + extra_fields(scene)})
+                    summary.units_run += 1
+                    summary.events += int(np.sum(res["events"][1:]))
+                    summary.taps += scene.tapping.taps
+                    summary.wall_seconds = time.perf_counter() - t0
+                    bar.update(1)
+                    bar.set_postfix_str(f"{summary.events_per_second:.3g} events/s", refresh=False)
+                    if stop_after is not None and summary.units_run >= stop_after:
+                        break
+                    if stop.is_set():  # the KeyboardInterrupt itself may have been swallowed
+                        raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                bar.close()
+                executor.close(cancel=True)
+                done = before + summary.units_run
+                hint = resume_hint or "rerun with resume=True"
+                raise Interrupted(f"interrupted: {done} of {total} units are safely in {output}; "
+                                  f"to finish: {hint}", done, total) from None
+            except Exception as exc:
+                bar.close()
+                executor.close(cancel=True)
+                if isinstance(exc, SceneError):  # the engine rejected the scene: name the real file
+                    raise SceneError(str(exc).replace("<work unit scene>", str(scene.source))) from None
+                if isinstance(exc, EnsembleError):
+                    raise
+                raise EnsembleError(f"a work unit failed ({type(exc).__name__}: {exc}); "
+                                    f"{before + summary.units_run} of {total} units are in {output}") from exc
         bar.close()
         summary.wall_seconds = time.perf_counter() - t0
         summary.failures = failures

@@ -76,7 +76,7 @@ def test_three_cells_per_axis_still_see_the_colliding_image():
         sim = Simulation(pos, vel, (3.3, 3.3, 3.3), all_pairs=all_pairs)
         sim.record_events(10)
         sim.advance(1.02)
-        times, events = sim.event_log()
+        times, _ = sim.event_log()
         assert sim.event_counts["pair"] == 1, all_pairs
         assert times[0] == pytest.approx(1.0, abs=1e-12)
         np.testing.assert_allclose(sim.velocities[:, 0], [-1.0, 0.1], atol=1e-14)  # swapped

@@ -55,7 +55,7 @@ void Calendar::finish(double now) {
     ring_ = over_finite_ = 0;
     head_.assign(static_cast<std::size_t>(nb_) + 1, -1);
     heap_.clear();
-    for (std::size_t i = 0; i < key_.size(); ++i) file(static_cast<int>(i));
+    for (std::size_t i = 0; i < key_.size(); ++i) file(static_cast<int>(i), bucket(key_[i]));
 }
 
 void Calendar::link(int i, int list) {
@@ -74,8 +74,7 @@ void Calendar::unlink(int i) {
     if (next_[i] >= 0) prev_[next_[i]] = prev_[i];
 }
 
-void Calendar::file(int i) {
-    std::int64_t b = bucket(key_[i]);
+void Calendar::file(int i, std::int64_t b) {
     if (b <= cur_) {
         heap_push(i);
     } else if (b - cur_ < nb_) {
@@ -107,14 +106,15 @@ void Calendar::set(int i, double key) {
         key_[i] = key;
         return;
     }
-    if (where_[i] == kHeap && bucket(key) <= cur_) {  // stays near: sift in place
+    std::int64_t b = bucket(key);
+    if (where_[i] == kHeap && b <= cur_) {  // stays near: sift in place
         key_[i] = key;
         sift(static_cast<std::size_t>(pos_[i]), Node{key, i});
         return;
     }
     unfile(i);
     key_[i] = key;
-    file(i);
+    file(i, b);
 }
 
 void Calendar::sweep() {
@@ -125,7 +125,7 @@ void Calendar::sweep() {
         if (b - cur_ < nb_) {
             unlink(i);
             if (std::isfinite(key_[i])) --over_finite_;
-            file(i);
+            file(i, b);
         } else {
             sweep_ = std::min(sweep_, b);
         }

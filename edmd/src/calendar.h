@@ -26,7 +26,6 @@ public:
     void set(int i, double key);
     // The sphere with the least (key, index); with no finite key left, any sphere.
     int top();
-    std::size_t size() const { return key_.size(); }
 
 private:
     struct Node { double key; int index; };
@@ -48,7 +47,7 @@ private:
     bool bulk_ = false;
 
     std::int64_t bucket(double key) const;
-    void file(int i);                 // into the heap, a ring slot or the overflow
+    void file(int i, std::int64_t b); // into the heap, a ring slot or the overflow (b: its bucket)
     void unfile(int i);
     void link(int i, int list);
     void unlink(int i);

@@ -234,7 +234,7 @@ void Engine::place_centre(int i, double x, double y, double z) {
 // Lists live in one pool, list_cap_ slots per sphere in storage order, so the spatial
 // reorder of the spheres orders their lists too and no list is ever allocated on its own
 // (separately allocated lists scatter over the heap as they are rebuilt; at N = 16000 that
-// cost a third of the bed's speed). A list that outgrows its slots doubles them all.
+// cost about 15 % of the bed's speed). A list that outgrows its slots doubles them all.
 void Engine::list_grow(std::size_t needed) {
     std::size_t cap = list_cap_;
     while (cap < needed) cap *= 2;
@@ -277,29 +277,20 @@ void Engine::build_list(int i, std::vector<Neighbour>& out) {
     // Lists need >= 3 cells per periodic axis (setup_grid), so each stencil cell is distinct
     // and a cell that wraps round the box carries its image as a shift of the wrapped centres.
     out.clear();
-    struct Span { int k[3]; double shift[3]; int n; };
-    auto span = [](int k, int n, double l, bool periodic) {
-        Span s{};
-        for (int d = -1; d <= 1; ++d) {
-            int c = k + d;
-            double shift = 0.0;
-            if (c < 0) { if (!periodic) continue; c += n; shift = -l; }
-            else if (c >= n) { if (!periodic) continue; c -= n; shift = l; }
-            s.k[s.n] = c, s.shift[s.n] = shift, ++s.n;
-        }
-        return s;
+    const Stencil st = stencil(i);
+    // stencil entry m of a periodic axis is offset m - 1; if it wrapped, its image is +-L
+    auto shift = [](int k, int m, int cell, double l) {
+        return k + m - 1 == cell ? 0.0 : (m == 0 ? -l : l);
     };
-    const Span sx = span(kx_[i], ncx_, box_.lx, true), sy = span(ky_[i], ncy_, box_.ly, true);
-    const Span sz = span(kz_[i], ncz_, box_.lz, !box_.wall);
     const Centre ci = wc_[i];
     const double reach2 = reach2_;
-    for (int a = 0; a < sz.n; ++a) {
-        const double oz = sz.shift[a] - ci.z;
-        for (int b = 0; b < sy.n; ++b) {
-            const double oy = sy.shift[b] - ci.y;
-            for (int c = 0; c < sx.n; ++c) {
-                const double ox = sx.shift[c] - ci.x;
-                for (int j = cell_head_[cell_index(sx.k[c], sy.k[b], sz.k[a])]; j >= 0; j = next_[j]) {
+    for (int a = 0; a < st.nz; ++a) {
+        const double oz = (box_.wall ? 0.0 : shift(kz_[i], a, st.z[a], box_.lz)) - ci.z;
+        for (int b = 0; b < st.ny; ++b) {
+            const double oy = shift(ky_[i], b, st.y[b], box_.ly) - ci.y;
+            for (int c = 0; c < st.nx; ++c) {
+                const double ox = shift(kx_[i], c, st.x[c], box_.lx) - ci.x;
+                for (int j = cell_head_[cell_index(st.x[c], st.y[b], st.z[a])]; j >= 0; j = next_[j]) {
                     const Centre& cj = wc_[j];
                     double dx = cj.x + ox, dy = cj.y + oy, dz = cj.z + oz;
                     if (dx * dx + dy * dy + dz * dz <= reach2 && j != i) out.push_back(listed(i, j));
@@ -358,11 +349,15 @@ void Engine::rebuild() {
             build_list(static_cast<int>(u), scratch_);
             list_assign(static_cast<int>(u), scratch_);
         }
-        calendar_reset();
-        for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
-        calendar_.finish(time_);
-        return;
+    } else {
+        place_spheres();
     }
+    calendar_reset();
+    for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
+    calendar_.finish(time_);
+}
+
+void Engine::place_spheres() {
     for (std::size_t u = 0; u < n_; ++u) {
         int i = static_cast<int>(u);
         const Particle& q = p_[i];
@@ -378,9 +373,6 @@ void Engine::rebuild() {
         img_[i] = Frames{0, 0, 0};
         cell_insert(i);
     }
-    calendar_reset();
-    for (std::size_t u = 0; u < n_; ++u) predict(static_cast<int>(u));
-    calendar_.finish(time_);
 }
 
 // ---- event prediction: small free functions of the particles' own states ----

@@ -167,6 +167,7 @@ private:
 
     void setup_grid();
     void rebuild();
+    void place_spheres();  // cells of the spheres themselves (no lists)
     void reorder();
     void sync_all(double t);
     void rebase(int i, double t);
