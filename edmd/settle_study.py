@@ -101,6 +101,14 @@ def physics(scene: Scene) -> dict:
     return d
 
 
+def _check_same_scene(outdir: Path, scene: Scene) -> None:
+    before = physics(Scene.load(outdir / "scene.toml"))
+    differ = sorted(k for k in set(before) | set(physics(scene)) if before.get(k) != physics(scene).get(k))
+    if differ:
+        raise ValueError(f"{outdir} holds a study of another scene (it differs in {', '.join(differ)}; "
+                         f"its scene is {outdir / 'scene.toml'}): use another directory")
+
+
 def _done(path: Path) -> set[tuple[float, int]]:
     if not path.exists():
         return set()
@@ -129,11 +137,7 @@ def run_study(scene: Scene, out: str | os.PathLike, *, beds: int, amplitudes=Non
         if (old["warmup"], old["factors"], old.get("design", "independent")) != (warmup, list(factors), meta["design"]):
             raise ValueError(f"{outdir} holds a study with warmup {old['warmup']} and factors {old['factors']}; "
                              f"this one asks for {warmup} and {list(factors)}: use another directory")
-        before = physics(Scene.load(outdir / "scene.toml"))
-        differ = sorted(k for k in set(before) | set(physics(scene)) if before.get(k) != physics(scene).get(k))
-        if differ:
-            raise ValueError(f"{outdir} holds a study of another scene (it differs in {', '.join(differ)}; "
-                             f"its scene is {outdir / 'scene.toml'}): use another directory")
+        _check_same_scene(outdir, scene)
         meta["amplitudes"] = sorted(set(old["amplitudes"]) | set(amps))
         meta["beds"] = max(old["beds"], beds)
     else:
@@ -265,4 +269,142 @@ def render_markdown(result: dict) -> str:
                  for m in MEASURES]
         lines.append(f"| {a} | " + " | ".join(cells) + " |")
     lines += ["", "![settling](settling.png)", ""]
+    return "\n".join(lines)
+
+
+# =========================================================================== tuning
+#: The converged rules that ``tune`` replays: windows and tolerances around the default.
+TUNE_WINDOWS = (5.0, 10.0, 15.0, 20.0)
+TUNE_TOLERANCES = (1e-3, 2e-3, 3e-3, 5e-3)
+
+
+def replay(rule, rec: dict, cap: float) -> dict | None:
+    """A converged rule on a continued record's plain wait: the sample at which it stops.
+
+    Exact: a continued record's plain wait is the scene rule's own trajectory, advanced in
+    steps of ``check_every`` (bitwise, ``same_realisation``), and a converged rule with the same
+    ``check_every`` sees the same samples, decided by the same
+    :meth:`edmd.settling.Converged.settled_at`. Another step would be another trajectory
+    (advancing 2 then 2 is not bitwise advancing 4: the event sequence is cut elsewhere), so
+    it is refused. Returns the sample (with ``settled``), or None when the recorded wait ends
+    before the rule decides (it would need a longer record).
+    """
+    samples = rec["plain"]
+    step = samples[0]["t"]
+    if rule.check_every != step:
+        raise ValueError(f"check_every = {rule.check_every!r} is not the record's step {step!r}: "
+                         "a replay is exact only in the record's own steps")
+    checks = []
+    for s in samples:
+        if s["t"] > cap + 1e-9:
+            return {**checks[-1][3], "settled": False} if checks else None
+        checks.append((s["volumes"], s["bulk_volumes"], s["kinetic"], s))
+        if rule.settled_at(checks):
+            return {**s, "settled": True}
+    if checks and checks[-1][3]["t"] >= cap - 1e-9:
+        return {**checks[-1][3], "settled": False}
+    return None
+
+
+def tune(out: str | os.PathLike, scene: Scene, *, windows=TUNE_WINDOWS, tolerances=TUNE_TOLERANCES) -> dict:
+    """Cost against accuracy of converged rules other than the scene's, from a continued study.
+
+    Every candidate (window x tolerance, the scene's check_every and kinetic bound) is
+    replayed on the study's records (:func:`replay`) and judged like the scene's rule: per
+    amplitude and measure, its measurement against the record's longest plain wait (5x the
+    scene rule's time) by :func:`analysis.settling.compare_paired`. Writes ``tuning.json``
+    and ``tuning.md``. No simulation: seconds.
+    """
+    from edmd.settling import Converged
+
+    outdir = Path(out)
+    if scene.settling.rule != "converged":
+        raise ValueError(f"tuning replays converged rules on a converged study; {scene.name!r} uses "
+                         f"rule {scene.settling.rule!r}")
+    path = outdir / "records.jsonl"
+    if not path.exists():
+        raise ValueError(f"{outdir} holds no study records (records.jsonl): run `tapsuite settle` into it first")
+    _check_same_scene(outdir, scene)
+    recs = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    recs = [r for r in recs if r.get("design") == "continued"]
+    if not recs:
+        raise ValueError(f"{path} holds no continued records: tuning needs the scene rule's own trajectory")
+    base = scene.make_settling()
+    cap = scene.tapping.interval
+    for r in recs:  # the scene's rule must reproduce each record: else the records are not this scene's
+        s = replay(base, r, cap)
+        if s is None or s["t"] != r["rule_time"]:
+            raise ValueError(f"{path}: the scene's rule does not reproduce record (A = {r['amplitude']:g}, "
+                             f"bed {r['bed']}): the records were made with another rule")
+    amps = sorted({float(r["amplitude"]) for r in recs})
+    rows = []
+    for window in windows:
+        for tol in tolerances:
+            if window > cap:
+                continue
+            cand = Converged(check_every=base.check_every, window=float(window), tolerance=float(tol),
+                             kinetic_energy=base.kinetic_energy)
+            row = {"window": float(window), "tolerance": float(tol), "scene_rule": cand == base,
+                   "amplitudes": {}, "verdicts": [], "incomplete": 0}
+            for a in amps:
+                rs = sorted((r for r in recs if float(r["amplitude"]) == a), key=lambda r: r["bed"])
+                got = [(r, replay(cand, r, cap)) for r in rs]
+                row["incomplete"] += sum(s is None for _, s in got)
+                got = [(r, s) for r, s in got if s is not None]
+                if len(got) < 2:
+                    continue
+                entry = {"beds": len(got), "time": _mean_sd([s["t"] for _, s in got]),
+                         "cpu": _mean_sd([s["cpu"] for _, s in got]),
+                         "events": _mean_sd([s["events"] for _, s in got]),
+                         "unsettled": int(sum(not s["settled"] for _, s in got)), "comparisons": {}}
+                for m in MEASURES:
+                    c = compare_paired(np.array([s[m] for _, s in got]), np.array([r["plain"][-1][m] for r, _ in got]))
+                    entry["comparisons"][m] = c.to_dict()
+                    row["verdicts"].append(c.verdict)
+                row["amplitudes"][f"{a:g}"] = entry
+            if row["amplitudes"]:
+                es = row["amplitudes"].values()
+                row["cpu_per_tap"] = float(np.mean([e["cpu"]["mean"] for e in es]))
+                row["worst_relative"] = float(max(abs(c["relative_difference"]) for e in es
+                                                  for c in e["comparisons"].values()))
+                rows.append(row)
+    ref = next((r for r in rows if r["scene_rule"]), None)
+    for r in rows:
+        r["cpu_ratio"] = r["cpu_per_tap"] / ref["cpu_per_tap"] if ref else math.nan
+        kept = [v for v, v0 in zip(r["verdicts"], ref["verdicts"]) if v0 == "passes"] if ref else []
+        r["all_pass_where_scene_passes"] = bool(kept) and all(v == "passes" for v in kept)
+    result = {"scene": scene.name, "n_particles": scene.system.n_particles, "records": len(recs),
+              "amplitudes": amps, "check_every": base.check_every, "kinetic_energy": base.kinetic_energy,
+              "cap": cap, "scene_window": base.window, "scene_tolerance": base.tolerance, "candidates": rows}
+    (outdir / "tuning.json").write_text(json.dumps(result, indent=1))
+    (outdir / "tuning.md").write_text(render_tuning(result))
+    return result
+
+
+def render_tuning(result: dict) -> str:
+    amps = ", ".join(f"{a:g}" for a in result["amplitudes"])
+    lines = [f"# Tuning the converged rule: {result['scene']} (N = {result['n_particles']})", "",
+             f"Each converged rule (check every {result['check_every']:g}, kinetic energy below "
+             f"{result['kinetic_energy']:g} per sphere, cap {result['cap']:g}) replayed exactly on the "
+             f"{result['records']} continued records of this study (A = {amps}): its measurement against the "
+             "same bed's longest plain wait (5x the scene rule's time), judged as the study judges the scene's "
+             f"rule. The scene's rule (window {result['scene_window']:g}, tolerance "
+             f"{result['scene_tolerance']:g}) is marked. Verdict letters per amplitude, V then bulk V: "
+             "p passes, f fails, c cannot tell. Chosen and judged on the same records: a rule picked here is "
+             "confirmed on beds it was not chosen on before a scene adopts it.", "",
+             "| window | tolerance | time after the tap (max) | CPU s / tap | vs the scene's rule | worst |relative| "
+             "difference | verdicts | keeps every pass |", "|---|---|---|---|---|---|---|---|"]
+    for r in result["candidates"]:
+        es = list(r["amplitudes"].values())
+        t = np.mean([e["time"]["mean"] for e in es])
+        tmax = max(e["time"]["max"] for e in es)
+        mark = " (scene)" if r["scene_rule"] else ""
+        letters = " ".join("".join(v[0] for v in r["verdicts"][i:i + 2]) for i in range(0, len(r["verdicts"]), 2))
+        lines.append(f"| {r['window']:g}{mark} | {r['tolerance']:g} | {t:.1f} ({tmax:.0f}) | {r['cpu_per_tap']:.3g} | "
+                     f"{r['cpu_ratio']:.2f}x | {100 * r['worst_relative']:.2f} % | {letters} | "
+                     f"{'yes' if r['all_pass_where_scene_passes'] else 'no'} |")
+    if not any(r["all_pass_where_scene_passes"] for r in result["candidates"]):
+        lines += ["", "The scene's rule passes nowhere in these records (too few beds for a verdict), so no "
+                      "candidate can be said to keep its passes: run more beds first."]
+    lines.append("")
     return "\n".join(lines)

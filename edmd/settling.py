@@ -118,21 +118,28 @@ class Converged:
             raise ValueError(f"converged rule window = {self.window!r} is longer than the interval cap {cap!r}: "
                              "the rule could never see the packing settle")
 
+    def settled_at(self, checks) -> bool:
+        """Whether the last of ``checks`` (one (V, bulk volume, kinetic energy per sphere) per
+        ``check_every`` after the tap, oldest first; extra items are ignored) satisfies the rule. The one place the rule
+        is decided: the live rule (:meth:`settle`) and the replay of a recorded trajectory
+        (edmd.settle_study.tune) both call it."""
+        lag = int(round(self.window / self.check_every))
+        if len(checks) <= lag or not checks[-1][2] < self.kinetic_energy:
+            return False
+        (v0, b0), (v1, b1) = checks[-1 - lag][:2], checks[-1][:2]
+        return abs(v1 - v0) < self.tolerance * v1 and abs(b1 - b0) < self.tolerance * b1
+
     def settle(self, sim, cap: float) -> Settled:
         self.check_cap(cap)
-        lag = int(round(self.window / self.check_every))
-        history: list[tuple[float, float]] = []
+        checks: list[tuple[float, float, float]] = []
         events, elapsed = 0, 0.0
-        bound = self.kinetic_energy * sim.n
         while elapsed < cap:
             dt = min(self.check_every, cap - elapsed)
             events += sim.advance(dt)
             elapsed += dt
-            history.append((sim.volume, sim.bulk_volume))
-            if len(history) > lag and sim.kinetic_energy < bound:
-                (v0, b0), (v1, b1) = history[-1 - lag], history[-1]
-                if abs(v1 - v0) < self.tolerance * v1 and abs(b1 - b0) < self.tolerance * b1:
-                    return Settled(events, elapsed, True)
+            checks.append((sim.volume, sim.bulk_volume, sim.kinetic_energy / sim.n))
+            if self.settled_at(checks):
+                return Settled(events, elapsed, True)
         return Settled(events, elapsed, False)
 
 

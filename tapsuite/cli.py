@@ -211,6 +211,9 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--warmup", type=int, default=2, help="taps under the rule before the measured one (default 2)")
     st.add_argument("--factors", type=_numbers("--factors"), default=[2.0, 5.0],
                     help="plain waits as multiples of the rule's time (default 2,5)")
+    st.add_argument("--tune", action="store_true",
+                    help="no simulation: replay converged rules of other windows and tolerances on the "
+                         "folder's records and write tuning.md/.json (cost against accuracy)")
     st.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
     v = sub.add_parser("verify", help="check a results file's checksums and completeness "
                                       "(exit 0 intact and complete, 1 corrupt or incomplete)")
@@ -430,9 +433,17 @@ def _cmd_sweep(args, argv) -> int:
 
 
 def _cmd_settle(args, argv) -> int:
-    from edmd.settle_study import run_study, summarise
+    from edmd.settle_study import run_study, summarise, tune
 
     scene = _load_scene(args)
+    if args.tune:
+        result = tune(args.output, scene)
+        keep = [r for r in result["candidates"] if r["all_pass_where_scene_passes"]]
+        best = min(keep, key=lambda r: r["cpu_per_tap"]) if keep else None
+        print(f"tapsuite: tuning written to {args.output}/tuning.md ({len(result['candidates'])} rules"
+              + (f"; the cheapest that keeps every pass: window {best['window']:g}, tolerance "
+                 f"{best['tolerance']:g}, {best['cpu_ratio']:.2f}x the scene rule's CPU)" if best else ")"))
+        return EXIT_OK
     beds = args.beds if args.beds is not None else min(scene.ensemble.replicas, 64)
     if beds < 2:
         raise ValueError(f"--beds must be >= 2 (a paired comparison needs two beds), got {beds}")

@@ -356,3 +356,44 @@ seed = 4
     other = Scene.loads(text.replace("tolerance = 0.01", "tolerance = 0.02"), source="other.toml")
     with pytest.raises(ValueError, match="another scene .*settling"):
         run_study(other, out, **kw)
+    # tuning replays other rules on these records; the scene's own rule replayed is the study
+    from edmd.settle_study import tune
+
+    tuned = tune(out, scene, windows=(1.0, 2.0, 3.0), tolerances=(0.01, 0.05))
+    own = next(r for r in tuned["candidates"] if r["scene_rule"])
+    assert own["amplitudes"]["2"]["comparisons"] == c and own["cpu_ratio"] == 1.0
+    assert len(tuned["candidates"]) == 6 and (out / "tuning.md").is_file()
+    with pytest.raises(ValueError, match="another scene .*settling"):
+        tune(out, other)
+
+
+def test_a_replayed_rule_stops_where_the_live_rule_stops_on_the_same_tapped_bed():
+    # tune() judges other converged rules by replaying them on a study's recorded plain wait;
+    # that is exact only if the replay stops at the sample, and with the volumes, of the live rule
+    from edmd.settle_study import _measure, replay
+    from edmd.settling import Converged
+
+    sim = prepare_bed(60, 0.2, restitution=POWER, settle_time=40.0, seed=8, settling=Converged())
+    sim.tap(3.0, 1.0)
+    state, common = sim.state(), dict(box=sim.box, wall=True, gravity=sim.gravity, restitution=sim.restitution)
+    plain = Simulation.from_state(state, **common)
+    samples = []
+    for k in range(1, 41):
+        plain.advance(1.0)
+        samples.append({"t": float(k), "events": 0, "cpu": 0.0, **_measure(plain)})
+    rec = {"plain": samples}
+    stops = set()
+    for window, tol in ((2.0, 0.02), (4.0, 0.005), (6.0, 0.002)):
+        rule = Converged(check_every=1.0, window=window, tolerance=tol, kinetic_energy=1.0)
+        live = Simulation.from_state(state, **common)
+        seen = rule.settle(live, 40.0)
+        got = replay(rule, rec, 40.0)
+        assert got is not None and got["settled"] == seen.settled
+        assert got["t"] == seen.elapsed
+        assert (got["volumes"], got["bulk_volumes"]) == (live.volume, live.bulk_volume)  # bitwise
+        stops.add(seen.elapsed)
+    assert len(stops) == 3  # the three rules stop at different times: the test can tell them apart
+    # advancing in steps of 2 is another trajectory (the event sequence is cut elsewhere), so a
+    # rule of another check_every is refused rather than replayed inexactly
+    with pytest.raises(ValueError, match="not the record's step"):
+        replay(Converged(check_every=2.0, window=4.0), rec, 40.0)
