@@ -1,0 +1,117 @@
+"""The LIGGGHTS leg: the LAMMPS leg's contact, tap and measurements in LIGGGHTS 3.8.
+
+Skipped where LIGGGHTS is not installed (setup.sh installs it as root with apt)."""
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from validation.lammps_data import write_data_file
+from validation.lammps_scene import validate_lammps_table
+
+needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
+                                    reason="LIGGGHTS is not installed: apt-get install -y liggghts (setup.sh does as root)")
+
+
+def _params(**kw):
+    return validate_lammps_table({"contact_time": 1e-2, "timestep_fraction": 0.01, "overlap_check_every": 1, **kw},
+                                 source="test")
+
+
+@needs_liggghts
+def test_a_wall_impact_has_the_lammps_legs_restitution_and_overlap(tmp_path):
+    # one sphere falling onto the wall at 5 sqrt(g a): the same Hertz contact (E from LAMMPS' k)
+    # must give the same largest overlap and, within the 2 % calibration standard, the same e
+    from validation.calibration import lammps_collision
+    from validation.liggghts_engine import run_liggghts_taps
+
+    p, e, speed = _params(), 0.8, 5.0
+    data = write_data_file(tmp_path / "one.data", np.array([[1.0, 1.0, 0.52]]), (2.0, 2.0),
+                           velocities=np.array([[0.0, 0.0, -speed]]))
+    s = run_liggghts_taps(data, 0.0, params=p, restitution=e, taps=1, interval=0.05, workdir=tmp_path / "w")
+    from validation.liggghts_engine import _read_dump
+
+    x, v = _read_dump(tmp_path / "w" / "tap_1.dump", 1)
+    z, vz = x[0, 2], v[0, 2]
+    assert vz > 0 and z > 0.5  # bounced and left the wall
+    # the rebound speed at the wall from the final state's energy (gravity 1)
+    u_in = math.sqrt(speed ** 2 + 2.0 * 0.02)
+    u_out = math.sqrt(vz ** 2 + 2.0 * (z - 0.5))
+    ref = lammps_collision("wall", stiffness=p.stiffness, restitution=e, speed=speed, timestep=p.timestep)
+    assert u_out / u_in == pytest.approx(e, rel=0.02)
+    assert u_out / u_in == pytest.approx(ref.restitution_measured, rel=0.02)
+    assert s.max_overlap[1] == pytest.approx(ref.max_overlap, rel=0.02)
+    assert s.meta["engine"] == "liggghts" and "3.8" in s.meta["engine_version"]
+
+
+@needs_liggghts
+def test_a_head_on_pair_has_the_lammps_legs_restitution(tmp_path):
+    from validation.calibration import lammps_collision
+    from validation.liggghts_engine import _read_dump, run_liggghts_taps
+
+    p, e, speed = _params(), 0.7, 4.0
+    x = np.array([[1.0, 2.0, 5.0], [2.02, 2.0, 5.0]])      # 0.02 apart, far above the wall
+    v = np.array([[speed / 2, 0.0, 0.0], [-speed / 2, 0.0, 0.0]])
+    data = write_data_file(tmp_path / "two.data", x, (6.0, 4.0), velocities=v)
+    run_liggghts_taps(data, 0.0, params=p, restitution=e, taps=1, interval=0.05, workdir=tmp_path / "w")
+    _, v1 = _read_dump(tmp_path / "w" / "tap_1.dump", 2)
+    measured = (v1[1, 0] - v1[0, 0]) / speed
+    ref = lammps_collision("pair", stiffness=p.stiffness, restitution=e, speed=speed, timestep=p.timestep)
+    assert measured == pytest.approx(e, rel=0.02) and measured == pytest.approx(ref.restitution_measured, rel=0.02)
+
+
+@needs_liggghts
+def test_a_bed_is_tapped_as_the_lammps_leg_taps_it_and_settling_by_kinetic_energy_ends_early(tmp_path):
+    from validation.lammps_engine import run_lammps_taps
+    from validation.liggghts_engine import run_liggghts_taps
+
+    rng = np.random.default_rng(5)
+    grid = np.array([[0.6 + 1.1 * i, 0.6 + 1.1 * j, 0.5 + 1.05 * k] for i in range(3) for j in range(3) for k in range(3)])
+    grid[:, :2] += rng.uniform(-0.02, 0.02, (len(grid), 2))
+    data = write_data_file(tmp_path / "bed.data", grid, (3.3, 3.3))
+    p = _params(timestep_fraction=0.05, overlap_check_every=5, settle="kinetic_energy",
+                settle_kinetic_energy=1e-4, settle_check_interval=0.5)
+    kw = dict(params=p, restitution=0.5, taps=2, interval=40.0, layer_height=1.0)
+    lig = run_liggghts_taps(data, 2.0, **kw)
+    lmp = run_lammps_taps(data, 2.0, **kw)
+    assert np.array_equal(lig.tapped, lmp.tapped) and lig.tapped[1] == 9  # the bottom layer, both
+    assert lig.volumes[0] == lmp.volumes[0] and lig.bulk_volumes[0] == lmp.bulk_volumes[0]
+    steps = round(40.0 / p.timestep)
+    assert 0 < lig.steps[1] < steps and 0 < lmp.steps[1] < steps  # settled before the interval ended
+    assert np.all(lig.kinetic_energy[1:] / 27 < 1e-4)
+    # a settled simple-cubic stack stays one: both engines end near the same bed
+    assert lig.bulk_volumes[1:] == pytest.approx(lmp.bulk_volumes[1:], rel=0.02)
+
+
+@needs_liggghts
+def test_liggghts_errors_are_surfaced_with_its_message(tmp_path):
+    from validation.liggghts_engine import LiggghtsError, run_liggghts_taps
+
+    bad = tmp_path / "bad.data"
+    bad.write_text("# not a bed\n\n2 atoms\n1 atom types\n\n0 2 xlo xhi\n0 2 ylo yhi\n0 2 zlo zhi\n\n"
+                   "Atoms\n\n1 1 1 1.9 0.5 0.5 0.5\n")  # one atom of two
+    with pytest.raises(ValueError, match="bad.data: its header says 2 atoms"):
+        run_liggghts_taps(bad, 1.0, params=_params(), restitution=0.8, taps=1, interval=0.1)
+    # a file LIGGGHTS itself refuses: its ERROR line is the message
+    lost = write_data_file(tmp_path / "lost.data", np.array([[1.0, 1.0, 0.5]]), (2.0, 2.0))
+    text = lost.read_text().replace("1 atom types", "2 atom types")
+    lost.write_text(text)
+    with pytest.raises(LiggghtsError, match="ERROR"):
+        run_liggghts_taps(lost, 0.0, params=_params(), restitution=0.8, taps=1, interval=0.1)
+    with pytest.raises(LiggghtsError, match="within 0.01 s"):
+        data = write_data_file(tmp_path / "one.data", np.array([[1.0, 1.0, 0.5]]), (2.0, 2.0))
+        run_liggghts_taps(data, 0.0, params=_params(), restitution=0.8, taps=1, interval=50.0, timeout=0.01)
+    with pytest.raises(LiggghtsError, match="Hertz contact only"):
+        run_liggghts_taps(data, 0.0, params=validate_lammps_table({"contact_model": "hooke", "contact_time": 1e-2},
+                                                                  source="t"), restitution=0.8, taps=1, interval=1.0)
+
+
+def test_a_missing_liggghts_says_how_to_install_it(monkeypatch, tmp_path):
+    from validation.liggghts_engine import LiggghtsMissing, find_liggghts
+
+    monkeypatch.setenv("TAPSUITE_LIGGGHTS", str(tmp_path / "nowhere"))
+    with pytest.raises(LiggghtsMissing, match="apt-get install -y liggghts"):
+        find_liggghts()
