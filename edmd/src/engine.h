@@ -106,16 +106,12 @@ public:
     std::size_t tap(double amplitude, double layer_height);
 
     void set_sleep(SleepRule rule);
-    const SleepRule& sleep_rule() const { return sleep_; }
     std::size_t awake() const { return n_awake_; }
     void copy_asleep(std::uint8_t* out) const;   // n flags, the caller's order
     void set_asleep(const std::uint8_t* in);     // sleepers get zero velocity
 
     std::size_t size() const { return n_; }
     double time() const { return clock0_ + time_; }
-    const Box& box() const { return box_; }
-    double gravity() const { return g_; }
-    const Restitution& restitution() const { return law_; }
     void copy_positions(double* out) const;   // n x 3
     void copy_velocities(double* out) const;  // n x 3
     void copy_last_collision(double* out) const;
@@ -216,7 +212,7 @@ private:
     int kernel_mode(int i) const;
     void predict(int i);
     struct Stencil { int x[3], y[3], z[3], nx, ny, nz; };
-    Stencil stencil(int i) const;  // the 27 cells (fewer at the wall or with one cell per axis)
+    Stencil stencil(int i) const;  // the 27 cells (fewer at the wall or with one cell per axis; neighbours.cpp)
     template <int M> void scan(int i, const Stencil& st, Event& best) const;
     template <int M> void predict_pairs(int i, Event& best) const;
     struct Best { double t; int j; };  // the earliest pair event so far (j = -1: none yet)

@@ -6,11 +6,12 @@
 #include <stdexcept>
 
 #include "engine.h"
+#include "geometry.h"
 
 namespace edmd {
+using detail::kInf;
 
 namespace {
-constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // f(tau) = |r|^2 - 1 and its first two derivatives, r = d + w tau - h tau^2 z.
 struct Quartic {
