@@ -13,7 +13,7 @@ set(EDMD_FLAGS -O3 -ffp-contract=off -fno-math-errno)
 set(EDMD_LIB_FLAGS -fvisibility=hidden -fvisibility-inlines-hidden -fno-semantic-interposition)
 
 # The engine is a plain C++ library: it builds and its C++ tests run without Python.
-add_library(edmd_engine STATIC edmd/src/engine.cpp edmd/src/neighbours.cpp edmd/src/sleep.cpp edmd/src/calendar.cpp edmd/src/insertion.cpp)
+add_library(edmd_engine STATIC edmd/src/engine.cpp edmd/src/neighbours.cpp edmd/src/restitution.cpp edmd/src/sleep.cpp edmd/src/calendar.cpp edmd/src/insertion.cpp)
 target_include_directories(edmd_engine PUBLIC edmd/src)
 target_compile_options(edmd_engine PRIVATE ${EDMD_FLAGS} ${EDMD_LIB_FLAGS})
 set_target_properties(edmd_engine PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -8,7 +8,14 @@ Laws and parameters (units of sqrt(g a)):
                                (smooth, and -> 1 as u -> 0: no inelastic collapse)
 ``tc``        e, t_c           Luding & McNamara (1998): elastic if either sphere
                                collided within the last t_c, else e
+``table``     u, e (lists)     e(u) through the points (u_i, e_i): monotone cubic (PCHIP,
+                               as scipy.interpolate.PchipInterpolator) between them,
+                               e_0 below u_0 and e_last beyond u_last (e.g. a law
+                               calibrated from a DEM contact)
 ``elastic``   (none)           e = 1; shorthand for constant with e = 1
+
+Each law is defined once, in the engine (edmd/src/restitution.cpp); this module validates
+the user's parameters with errors that name them, and builds the engine's law object.
 """
 from __future__ import annotations
 
@@ -16,14 +23,20 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+from edmd import _core
+
+_E = (0.0, False, 1.0, True)
 _LAWS = {
-    # law: (core id, {parameter: (lower, lower inclusive, upper, upper inclusive)})
-    "constant": (0, {"e": (0.0, False, 1.0, True)}),
-    "threshold": (1, {"e": (0.0, False, 1.0, True), "u_c": (0.0, True, math.inf, False)}),
-    "power": (2, {"e0": (0.0, False, 1.0, True), "u0": (0.0, False, math.inf, False),
-                  "p": (0.0, False, math.inf, False)}),
-    "tc": (3, {"e": (0.0, False, 1.0, True), "t_c": (0.0, True, math.inf, False)}),
+    # law: {parameter: (lower, lower inclusive, upper, upper inclusive)}; the engine's
+    # identifier of each law is its name in _core.Law
+    "constant": {"e": _E},
+    "threshold": {"e": _E, "u_c": (0.0, True, math.inf, False)},
+    "power": {"e0": _E, "u0": (0.0, False, math.inf, False), "p": (0.0, False, math.inf, False)},
+    "tc": {"e": _E, "t_c": (0.0, True, math.inf, False)},
+    "table": {"u": (0.0, True, math.inf, False), "e": _E},   # lists, one value per point
 }
+#: A table needs at least this many points (two make a straight line between them).
+TABLE_MIN_POINTS = 2
 
 
 @dataclass(frozen=True)
@@ -38,7 +51,7 @@ class Restitution:
             law, params = "constant", {"e": 1.0, **params}
         if law not in _LAWS:
             raise ValueError(f"restitution law {law!r} is unknown; choose one of {sorted(_LAWS) + ['elastic']}")
-        spec = _LAWS[law][1]
+        spec = _LAWS[law]
         unknown = sorted(set(params) - set(spec))
         if unknown:
             raise ValueError(f"restitution law {law!r} has no parameter {unknown[0]!r}; "
@@ -47,18 +60,21 @@ class Restitution:
         if missing:
             raise ValueError(f"restitution law {law!r} needs parameter {missing[0]!r}")
         clean = {}
-        for name, (lo, lo_in, hi, hi_in) in spec.items():
-            value = params[name]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"restitution parameter {name!r} must be a number, got {value!r}")
-            value = float(value)
-            ok = (value >= lo if lo_in else value > lo) and (value <= hi if hi_in else value < hi)
-            if not ok or math.isnan(value):
-                lo_s = "[" if lo_in else "("
-                hi_s = "]" if hi_in else ")"
-                raise ValueError(f"restitution parameter {name!r} = {value!r} is out of range "
-                                 f"{lo_s}{lo}, {hi}{hi_s} for law {law!r}")
-            clean[name] = value
+        for name, bounds in spec.items():
+            if law == "table":
+                clean[name] = tuple(_checked(law, f"{name}[{k}]", v, bounds) for k, v in enumerate(_points(name, params[name])))
+            else:
+                clean[name] = _checked(law, name, params[name], bounds)
+        if law == "table":
+            u, e = clean["u"], clean["e"]
+            if len(u) != len(e):
+                raise ValueError(f"restitution table has {len(u)} speeds u but {len(e)} values e: one e per u")
+            if len(u) < TABLE_MIN_POINTS:
+                raise ValueError(f"restitution table needs at least {TABLE_MIN_POINTS} points, got {len(u)}")
+            for k in range(1, len(u)):
+                if not u[k] > u[k - 1]:
+                    raise ValueError(f"restitution table speeds u must be strictly increasing: "
+                                     f"u[{k}] = {u[k]!r} follows u[{k - 1}] = {u[k - 1]!r}")
         object.__setattr__(self, "law", law)
         object.__setattr__(self, "params", clean)
 
@@ -75,29 +91,54 @@ class Restitution:
         return cls(table["law"], **params)
 
     def to_mapping(self) -> dict:
-        return {"law": self.law, **self.params}
+        return {"law": self.law, **{k: list(v) if isinstance(v, tuple) else v for k, v in self.params.items()}}
 
     @property
     def is_elastic(self) -> bool:
         return self.law == "constant" and self.params["e"] == 1.0
 
-    def coefficient(self, u: float, recent: bool = False) -> float:
-        """e(u), for documentation and tests (the engine evaluates its own copy)."""
-        p = self.params
-        if self.law == "constant":
-            return p["e"]
-        if self.law == "threshold":
-            return 1.0 if u < p["u_c"] else p["e"]
-        if self.law == "power":
-            return 1.0 - (1.0 - p["e0"]) * (u / p["u0"]) ** p["p"] if u < p["u0"] else p["e0"]
-        return 1.0 if recent else p["e"]
+    def core(self) -> "_core.Restitution":
+        """The engine's law object (its slopes prepared), as every kernel evaluates it."""
+        r = _core.Restitution()
+        r.law = getattr(_core.Law, self.law)
+        for name, value in self.params.items():
+            if self.law == "table":
+                setattr(r, f"table_{name}", list(value))
+            else:
+                setattr(r, name, value)
+        r.prepare()
+        return r
 
-    def core_args(self) -> dict:
-        """Keyword arguments of ``_core.Engine`` for this law."""
-        p = self.params
-        return dict(law=_LAWS[self.law][0], e=p.get("e", p.get("e0", 1.0)), u_c=p.get("u_c", 0.0),
-                    u0=p.get("u0", 1.0), p=p.get("p", 1.0), t_c=p.get("t_c", 0.0))
+    def coefficient(self, u: float, recent: bool = False) -> float:
+        """e(u), evaluated by the engine's own law (``recent``: the tc law's recent collision)."""
+        return self.core().coefficient(float(u), bool(recent))
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Restitution) and (self.law, dict(self.params)) == (other.law, dict(other.params))
+
+    def __hash__(self) -> int:
+        return hash((self.law, tuple(sorted(self.params.items()))))
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
         return f"Restitution(law={self.law!r}, {args})"
+
+
+def _points(name: str, value) -> list:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ValueError(f"restitution table {name!r} must be a list of numbers, got {value!r}")
+    return list(value)
+
+
+def _checked(law: str, name: str, value, bounds) -> float:
+    lo, lo_in, hi, hi_in = bounds
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"restitution parameter {name!r} must be a number, got {value!r}")
+    value = float(value)
+    ok = (value >= lo if lo_in else value > lo) and (value <= hi if hi_in else value < hi)
+    if not ok or math.isnan(value):
+        lo_s = "[" if lo_in else "("
+        hi_s = "]" if hi_in else ")"
+        raise ValueError(f"restitution parameter {name!r} = {value!r} is out of range "
+                         f"{lo_s}{lo}, {hi}{hi_s} for law {law!r}")
+    return value

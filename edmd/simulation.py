@@ -153,7 +153,7 @@ class Simulation:
         self._core = _core.Engine(pos, vel, lx=lx, ly=ly, lz=lz if lz is not None else 0.0, wall=wall,
                                   gravity=gravity, time=float(time), last_collision=last,
                                   all_pairs=all_pairs, skin=float(neighbour_skin),
-                                  **restitution.core_args())
+                                  restitution=restitution.core())
         self._skin = float(neighbour_skin)
         self._cache: dict = {}
         if sleep is not None and not isinstance(sleep, SleepRule):

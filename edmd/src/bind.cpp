@@ -34,22 +34,40 @@ NB_MODULE(_core, m) {
     m.doc() = "EDMD engine core (private; use edmd.Simulation)";
     nb::exception<edmd::CollapseError>(m, "CollapseError", PyExc_RuntimeError);
 
+    // The restitution law: one object from Python to the kernel (restitution.h holds each law).
+    nb::enum_<edmd::Law>(m, "Law")
+        .value("constant", edmd::Law::Constant)
+        .value("threshold", edmd::Law::Threshold)
+        .value("power", edmd::Law::Power)
+        .value("tc", edmd::Law::TC)
+        .value("table", edmd::Law::Table);
+    nb::class_<edmd::Restitution>(m, "Restitution")
+        .def(nb::init<>())
+        .def_rw("law", &edmd::Restitution::law)
+        .def_rw("e", &edmd::Restitution::e)
+        .def_rw("u_c", &edmd::Restitution::u_c)
+        .def_rw("e0", &edmd::Restitution::e0)
+        .def_rw("u0", &edmd::Restitution::u0)
+        .def_rw("p", &edmd::Restitution::p)
+        .def_rw("t_c", &edmd::Restitution::t_c)
+        .def_rw("table_u", &edmd::Restitution::table_u)
+        .def_rw("table_e", &edmd::Restitution::table_e)
+        .def_prop_ro("table_slope", [](const edmd::Restitution& r) { return r.table_slope; })
+        .def("prepare", &edmd::Restitution::prepare)
+        .def("coefficient", &edmd::Restitution::coefficient, "u"_a, "recent"_a = false)
+        .def("describe", &edmd::Restitution::describe);
+
     nb::class_<Engine>(m, "Engine")
         .def("__init__",
              [](Engine* self, In3 pos, In3 vel, double lx, double ly, double lz, bool wall, double g,
-                int law, double e, double u_c, double u0, double p, double t_c, double time,
-                In1 last_collision, bool all_pairs, double skin) {
-                 edmd::Restitution r;
-                 r.law = static_cast<edmd::Law>(law);
-                 r.e = e; r.u_c = u_c; r.u0 = u0; r.p = p; r.t_c = t_c;
+                const edmd::Restitution& law, double time, In1 last_collision, bool all_pairs, double skin) {
                  edmd::Box box{lx, ly, lz, wall};
-                 new (self) Engine(pos.shape(0), pos.data(), vel.data(), box, g, r, time,
+                 new (self) Engine(pos.shape(0), pos.data(), vel.data(), box, g, law, time,
                                    last_collision.shape(0) ? last_collision.data() : nullptr, all_pairs,
                                    skin);
              },
-             "positions"_a, "velocities"_a, "lx"_a, "ly"_a, "lz"_a, "wall"_a, "gravity"_a, "law"_a,
-             "e"_a, "u_c"_a, "u0"_a, "p"_a, "t_c"_a, "time"_a, "last_collision"_a, "all_pairs"_a,
-             "skin"_a = 0.0)
+             "positions"_a, "velocities"_a, "lx"_a, "ly"_a, "lz"_a, "wall"_a, "gravity"_a, "restitution"_a,
+             "time"_a, "last_collision"_a, "all_pairs"_a, "skin"_a = 0.0)
         .def("advance", &Engine::advance, "dt"_a, "cap"_a, "until_asleep"_a = false,
              nb::call_guard<nb::gil_scoped_release>())
         .def("set_sleep",

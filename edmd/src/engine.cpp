@@ -16,32 +16,12 @@ namespace {
 constexpr std::size_t kRecent = 4096;  // event slots kept for error messages
 }  // namespace
 
-double Restitution::coefficient(double u, bool recent) const {
-    switch (law) {
-        case Law::Constant: return e;
-        case Law::Threshold: return u < u_c ? 1.0 : e;
-        case Law::Power: return u < u0 ? 1.0 - (1.0 - e) * std::pow(u / u0, p) : e;
-        case Law::TC: return recent ? 1.0 : e;
-    }
-    return e;
-}
-
-std::string Restitution::describe() const {
-    std::ostringstream s;
-    switch (law) {
-        case Law::Constant: s << "constant (e=" << e << ")"; break;
-        case Law::Threshold: s << "threshold (e=" << e << ", u_c=" << u_c << ")"; break;
-        case Law::Power: s << "power (e0=" << e << ", u0=" << u0 << ", p=" << p << ")"; break;
-        case Law::TC: s << "tc (e=" << e << ", t_c=" << t_c << ")"; break;
-    }
-    return s.str();
-}
-
 Engine::Engine(std::size_t n, const double* pos, const double* vel, Box box, double gravity,
                Restitution law, double time, const double* last_collision, bool all_pairs,
                double skin)
     : n_(n), p_(n), last_collision_(n, -kInf), box_(box), g_(gravity), law_(law), time_(time),
       all_pairs_(all_pairs), asleep_(n, 0), n_awake_(n), recent_(kRecent, -1) {
+    law_.prepare();  // the table's slopes, and every law's parameters checked once more
     nl_ = skin > 0.0 && !all_pairs;
     skin_ = nl_ ? skin : 0.0;
     // a ball of radius skin/2 bounds straight flights; under gravity the exit from a ball is a

@@ -27,22 +27,9 @@
 #include <vector>
 
 #include "calendar.h"
+#include "restitution.h"
 
 namespace edmd {
-
-enum class Law : int { Constant = 0, Threshold = 1, Power = 2, TC = 3 };
-
-// Normal restitution e(u) as a function of the normal approach speed u.
-struct Restitution {
-    Law law = Law::Constant;
-    double e = 1.0;    // constant, threshold, tc: e; power: e0 (reached at u >= u0)
-    double u_c = 0.0;  // threshold: e = 1 below u_c
-    double u0 = 1.0;   // power: e(u) = 1 - (1 - e0) (u/u0)^p below u0
-    double p = 1.0;
-    double t_c = 0.0;  // tc: elastic if either sphere collided within t_c
-    double coefficient(double u, bool recent_collision) const;
-    std::string describe() const;
-};
 
 enum EventKind : std::uint8_t { kNone = 0, kPair = 1, kWall = 2, kCell = 3 };
 
