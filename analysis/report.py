@@ -38,7 +38,8 @@ FIGURES = {
     "fig1_histograms": "Fig. 1 - volume histogram evolution rho_i(V)",
     "fig2_ks_distances": "Fig. 2 - KS distances D[rho_i, rho_i+k], k = 1..K (black to yellow), eps* dashed",
     "fig3_invariant": "Fig. 3 - equilibrium step I(A) and invariant \u27e8V\u27e9(A)",
-    "fig4_ergodicity": "Fig. 4 - D^A(n) against eps*(n)",
+    "fig4_ergodicity": "Fig. 4 - D^A(n) against eps*(n); per amplitude, the trajectory's histogram over the "
+                       "ensemble's, V against tap and the autocorrelation with tau_int marked",
     "fig5_edwards": "Fig. 5 - overlapping histograms: log ratios, histograms and fits",
 }
 
@@ -180,7 +181,9 @@ def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None)
         "fig3_invariant": F.figure_invariant(objs["conv"], measure=data.measure),
     }
     if objs["erg"]:
-        figs["fig4_ergodicity"] = F.figure_ergodicity(objs["erg"])
+        figs["fig4_ergodicity"] = F.figure_ergodicity(
+            objs["erg"], trajectories=data.trajectories, measure=data.measure,
+            invariants={a: objs["conv"][a].invariant.samples for a in objs["erg"]})
     if objs["edw"]:
         figs["fig5_edwards"] = F.figure_edwards(objs["edw"], measure=data.measure)
     for name, fig in figs.items():
