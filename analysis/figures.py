@@ -207,7 +207,7 @@ def _off_scale_note(values, rng, symbol) -> str | None:
         parts.append(f"{below.size} below (min {below.min():.4g})")
     if above.size:
         parts.append(f"{above.size} above (max {above.max():.4g})")
-    return f"off the axis: {n} of {v.size} values\n(" + ", ".join(parts) + ")"
+    return f"off the axis: {n} of {v.size} values,\n" + ", ".join(parts)
 
 
 def _density(x, edges, n_total):
@@ -769,7 +769,7 @@ def plot_trajectory_histogram(trajectory, invariant, *, ax=None, burn_in=0, ampl
     edges = histogram_edges([x, ens], rng, combine="max")
     lab = f"trajectory, {x.size} taps after {int(burn_in)}"
     if results is not None:
-        lab += f"\n({results.n_uncorrelated} uncorrelated, " + rf"$\tau_{{int}}$ = {results.tau_int:.3g})"
+        lab += f"\n({results.n_uncorrelated} uncorrelated, " + rf"$\tau_{{int}}$ = {results.tau_int:.3g} taps)"
     ax.stairs(_density(ens, edges, ens.size), edges, fill=True, color="0.6", alpha=0.45, lw=0)
     ax.stairs(_density(ens, edges, ens.size), edges, color="0.25", lw=1.2,
               label=f"ensemble, {ens.size} replicas")
