@@ -78,6 +78,13 @@ def _amp(a) -> str:
     return "trajectory" if a is None else f"A = {a:g}"
 
 
+def _pair_amp(a, i, tex=False) -> str:
+    """An Edwards pair's amplitude as written, A1 / A2 when the test was given none."""
+    if a is not None:
+        return f"{a:g}"
+    return f"A_{i}" if tex else f"A{i}"
+
+
 def _new_figure(figsize) -> Figure:
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
@@ -882,9 +889,9 @@ def plot_edwards_histograms(results, *, ax=None, measure="volume"):
     w = np.diff(r.edges)
     ax.axvspan(r.edges[:-1][r.mask][0], r.edges[1:][r.mask][-1], color="0.92", lw=0, gid=BACKGROUND)
     ax.stairs(r.counts1 / r.counts1.sum() / w, r.edges, color="tab:green", lw=1.3,
-              label=f"{_amp(a1)} ({int(r.counts1.sum())})")
+              label=f"{'A = ' if a1 is not None else ''}{_pair_amp(a1, 1)} ({int(r.counts1.sum())})")
     ax.stairs(r.counts2 / r.counts2.sum() / w, r.edges, color="tab:gray", lw=1.3,
-              label=f"{_amp(a2)} ({int(r.counts2.sum())})")
+              label=f"{'A = ' if a2 is not None else ''}{_pair_amp(a2, 2)} ({int(r.counts2.sum())})")
     ax.set_ylim(0, None)
     sym = _symbol(measure)
     ax.set_ylabel(rf"$\rho({sym})$ " + UNIT_DENSITY)
@@ -904,6 +911,7 @@ def plot_edwards(results, *, ax=None, measure="volume", histograms=True, hist_ax
     """
     r = results
     a1, a2 = r.amplitudes
+    s1, s2 = _pair_amp(a1, 1, tex=True), _pair_amp(a2, 2, tex=True)
     owned = ax is None
     if owned:
         fig = _new_figure((6.4, 5.6) if histograms else (6.4, 4.2))
@@ -913,7 +921,7 @@ def plot_edwards(results, *, ax=None, measure="volume", histograms=True, hist_ax
             ax = fig.add_subplot()
     m = r.mask
     ax.errorbar(r.centres[m], r.y[m], yerr=r.sigma[m], fmt="o", ms=3.5, color="tab:red", capsize=0,
-                label=rf"ln($\rho_{{{a1:g}}}/\rho_{{{a2:g}}}$), {int(m.sum())} bins")
+                label=rf"ln($\rho_{{{s1}}}/\rho_{{{s2}}}$), {int(m.sum())} bins")
     x = np.linspace(r.overlap[0], r.overlap[1], 100)
     ax.plot(x, np.polyval(r.linear.coef, x), "-", color="k", lw=1,
             label=(f"linear fit: slope {r.slope:.3g} $\\pm$ {r.slope_err:.2g} " + UNIT_SLOPE
@@ -923,8 +931,9 @@ def plot_edwards(results, *, ax=None, measure="volume", histograms=True, hist_ax
         ax.plot(xc, np.polyval(r.local.coef, xc), "--", color="tab:purple", lw=1.2,
                 label=f"crossover fit: slope {r.local.slope:.3g} " + UNIT_SLOPE)
     ax.set_xlabel(quantity_label(measure))
-    ax.set_ylabel(rf"ln($\rho_{{{a1:g}}}/\rho_{{{a2:g}}}$) " + UNIT_NONE)
-    title = f"A = {a1:g} / {a2:g}: {r.verdict}" + (
+    ax.set_ylabel(rf"ln($\rho_{{{s1}}}/\rho_{{{s2}}}$) " + UNIT_NONE)
+    pair = f"{_pair_amp(a1, 1)} / {_pair_amp(a2, 2)}"
+    title = ("A = " + pair if a1 is not None and a2 is not None else pair) + f": {r.verdict}" + (
         f" (linear fit p = {r.linear.p_value:.2g}, F test of a quadratic term p = {r.f_p_value:.2g})"
         if math.isfinite(r.f_p_value) else f" (linear fit p = {r.linear.p_value:.2g})")
     _legend(ax)
