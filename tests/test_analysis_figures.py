@@ -95,9 +95,12 @@ def all_figures(many, few):
 
 
 def _renderer(fig):
+    """Draw the figure (once: the checks do not change it; a test that does clears ``_checked``)."""
     if not isinstance(fig.canvas, FigureCanvasAgg):
         FigureCanvasAgg(fig)
-    fig.canvas.draw()
+    if not getattr(fig, "_checked", False):
+        fig.canvas.draw()
+        fig._checked = True
     return fig.canvas.get_renderer()
 
 
@@ -232,6 +235,7 @@ def test_checks_can_fail():
     ax.set_xscale("log")
     ax.set_xlim(10, 14)  # the old Fig. 4: minor tick labels over less than a decade
     ax.xaxis.set_minor_formatter(lambda x, _: f"{x:.6f}")
+    fig._checked = False
     with pytest.raises(AssertionError, match="overlap"):
         assert_ticklabels_apart(fig)
 
@@ -344,6 +348,7 @@ def test_save_figure_places_legends_of_a_figure_built_from_panels(many, tmp_path
     leg.set_loc("center")  # somebody else's choice: over the points
     leg.set_bbox_to_anchor(None)
     F.save_figure(fig, tmp_path, "edw")
+    fig._checked = False
     assert_legends_clear(fig)
     assert (tmp_path / "edw.png").stat().st_size > 0
 
