@@ -801,7 +801,9 @@ def plot_trajectory_histogram(trajectory, invariant, *, ax=None, burn_in=0, ampl
 def plot_trajectory_trace(trajectory, *, ax=None, burn_in=0, invariant=None, amplitude=None, measure="volume",
                           stride=None):
     """V against tap for the long trajectory: the burn-in shaded, the invariant ensemble's mean
-    +- one standard deviation as a band, and (``stride``) the uncorrelated subsample's taps marked."""
+    +- one standard deviation as a band, and (``stride``) the uncorrelated subsample's taps marked
+    (up to 400 of them). Beyond 2000 taps the raw trace is drawn faint under its means over
+    blocks of max(stride, L/300) taps past the burn-in."""
     ax, owned = _ax(ax)
     x = np.asarray(trajectory, dtype=np.float64)
     taps = np.arange(x.size)
@@ -814,9 +816,18 @@ def plot_trajectory_trace(trajectory, *, ax=None, burn_in=0, invariant=None, amp
         ens = ens[np.isfinite(ens)]
         m, s = float(ens.mean()), float(ens.std(ddof=1)) if ens.size > 1 else 0.0
         ax.axhspan(m - s, m + s, color="0.6", alpha=0.3, lw=0, gid=BACKGROUND)
-        ax.axhline(m, color="0.25", lw=1.2, ls="--", label=rf"ensemble mean $\pm$ s.d. ({ens.size})")
+        ax.axhline(m, color="0.1", lw=1.2, ls="--", label=rf"ensemble mean $\pm$ s.d. ({ens.size})", zorder=4)
         vals.append(np.array([m - s, m + s]))
-    ax.plot(taps, x, "-", color="tab:red", lw=0.7, label="trajectory", rasterized=x.size > 5000)
+    long = x.size > 2000
+    ax.plot(taps, x, "-", color="tab:red", lw=0.4 if long else 0.7, alpha=0.35 if long else 1.0,
+            label="trajectory", rasterized=x.size > 5000)
+    if long:  # the raw trace is a band: block means show a drift it would hide
+        w = max(int(stride or 1), x.size // 300)
+        nb = (x.size - b) // w
+        if nb >= 2:
+            blocks = x[b:b + nb * w].reshape(nb, w).mean(axis=1)
+            ax.plot(b + (np.arange(nb) + 0.5) * w - 0.5, blocks, "-", color="darkred", lw=1.3,
+                    label=f"means over {w} taps", zorder=3)
     if stride is not None and stride > 0:
         sub = taps[b::int(stride)]
         if sub.size <= 400:
