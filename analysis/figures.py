@@ -13,12 +13,14 @@ Conventions every figure keeps (``tests/test_analysis_figures.py`` checks them):
   pure numbers (KS distances, correlations, log ratios) marked [-];
 * **scales**: a quantity is drawn on a log axis only when its values span at
   least a decade (:func:`set_scale`; ticks at 1, 2, 5 x 10^k, plainly written),
-  else on a linear one;
-* **legends never cover data**: :func:`place_legends` (called by every
-  ``figure_*``, by a ``plot_*`` that made its own figure, and by
-  :func:`save_figure`) lays the figure out, then puts each legend in the first
-  corner of its axes where it covers no line, point, error bar or text of any
-  axes of the figure, and below the axes (outside) when no corner is free;
+  else on a linear one; tick labels that would touch are thinned after layout
+  (:func:`thin_ticks`);
+* **legends never cover data**: :func:`place_legends` lays the figure out, then
+  puts each legend in the first corner of its axes where it covers no line,
+  point, error bar, histogram or text of any axes of the figure (shaded
+  background bands excepted), and below the axes (outside) when no corner is
+  free. :func:`finish` does both; every ``figure_*``, a ``plot_*`` that made its
+  own figure, and :func:`save_figure` call it;
 * **robust ranges**: a histogram's range leaves out only values far from all
   the others (:func:`robust_range`: beyond both the 0.5-99.5 % quantiles widened
   by a quarter of their span and Tukey's far-out fences): one sphere on top of
