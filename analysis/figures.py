@@ -591,7 +591,12 @@ def plot_ks_distances(results, *, ax=None, amplitude=None, colorbar=True, legend
         ax.axhline(eps, ls="--", color="tab:blue", lw=1.2, label=_KS_KEYS[0])
     if results.I is not None:
         ax.axvline(results.I, color="tab:green", lw=1.2, label=_KS_KEYS[1])
-    set_scale(ax, "y", np.concatenate([dd[np.isfinite(dd)], [eps] if math.isfinite(eps) else []]))
+    scale = set_scale(ax, "y", np.concatenate([dd[np.isfinite(dd)], [eps] if math.isfinite(eps) else []]))
+    if math.isfinite(eps):  # the threshold clear of the frame, not hidden in it
+        finite = dd[np.isfinite(dd) & (dd > 0)]
+        top = max(eps, float(finite.max()) if finite.size else eps)
+        lo = ax.get_ylim()[0]
+        ax.set_ylim(lo, top * 1.25 if scale == "log" else top + 0.06 * (top - min(lo, eps)))
     ax.set_xlim(-0.5, max(D.shape[0] - 0.5, 1))
     ax.xaxis.set_major_locator(_linear_locator(True))
     ax.set_xlabel("tap i " + UNIT_TAPS)

@@ -364,3 +364,21 @@ def test_the_analysis_classes_plot_methods(many):
         for check in (assert_units, assert_ticklabels_apart, assert_legends_clear):
             check(ax.figure)
     assert t.plot().figure.axes[0].get_title().startswith("A1 / A2: ")
+
+
+def test_fig2_threshold_line_is_inside_the_frame(few):
+    """eps* drawn at the very edge of the axes hides in the frame (it did for D_max < eps*)."""
+    import dataclasses
+    v = 100 + np.random.default_rng(6).normal(size=(10, 21))  # n = 10: eps* = 0.729
+    c = Convergence(v, K=5).run().results
+    D = c.D.copy()  # distances from 0.1 to 0.7, as in the validation study's A = 4.5 (edmd.h5)
+    D[np.isfinite(D)] = np.clip(D[np.isfinite(D)], 0.1, 0.7)
+    D[3, 0] = 0.1
+    c = dataclasses.replace(c, D=D)
+    fig = F.figure_ks_distances({4.5: c, **few["conv"]})
+    r = _renderer(fig)
+    for ax in fig.axes[:-1]:  # the last axes is the colour bar
+        (eps,) = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
+        y = eps.get_transform().transform([[0, eps.get_ydata()[0]]])[0, 1]
+        assert ax.bbox.y0 + 3 < y < ax.bbox.y1 - 3, (ax.get_title(), y, ax.bbox)
+    del r
