@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["VolumeData", "load_volumes", "DataError", "MEASURES"]
+__all__ = ["VolumeData", "load_volumes", "DataError", "MEASURES", "settling_counts", "unsettled_warnings"]
 
 MEASURES = ("volume", "bulk_volume")
 
@@ -141,15 +141,31 @@ def _load_store(p: Path, measure: str) -> VolumeData:
         t = r.trajectory(a)["volumes" if measure == "volume" else "bulk_volumes"]
         if t.size:
             trajs[a] = t
+    settling = settling_counts(r)
+    return VolumeData(source=str(p), measure=measure, amplitudes=list(r.amplitudes), ensembles=ens,
+                      trajectories=trajs, n_particles=r.n_particles, box_lengths=r.box_lengths,
+                      engine=r.engine, engine_version=r.engine_version, scene_text=r.scene_text,
+                      trajectory_burn_in=_scene_burn_in(r.scene_text), settling=settling)
+
+
+def settling_counts(r) -> dict:
+    """{A: {"measured": n, "unsettled": k}} of an open results store whose settling rule records
+    each measurement's settled flag (the completed replicas' measurements); else {}."""
     settling = {}
     if "settled" in r.extra_names:
         for a in r.amplitudes:
             ok = r.extra(a, "settled")[r.completed(a)]
             settling[a] = {"measured": int(ok.size), "unsettled": int(np.count_nonzero(ok == 0))}
-    return VolumeData(source=str(p), measure=measure, amplitudes=list(r.amplitudes), ensembles=ens,
-                      trajectories=trajs, n_particles=r.n_particles, box_lengths=r.box_lengths,
-                      engine=r.engine, engine_version=r.engine_version, scene_text=r.scene_text,
-                      trajectory_burn_in=_scene_burn_in(r.scene_text), settling=settling)
+    return settling
+
+
+def unsettled_warnings(settling: dict, who: str = "") -> list[str]:
+    """One warning per amplitude with measurements the settling rule did not see settle."""
+    pre = f"{who}: " if who else ""
+    return [f"{pre}A={a:g}: {c['unsettled']} of {c['measured']} measurements reached the interval cap "
+            "before the settling rule saw the packing settle: those beds were measured unsettled "
+            "(raise [tapping] interval; docs/settling.md)"
+            for a, c in sorted(settling.items()) if c["unsettled"]]
 
 
 class _LazyEnsembles(Mapping):

@@ -18,9 +18,7 @@ Pipeline per run:
 
 from __future__ import annotations
 
-import base64
 import datetime as _dt
-import html
 import json
 import math
 from pathlib import Path
@@ -30,31 +28,35 @@ import numpy as np
 from analysis.convergence import Convergence
 from analysis.edwards import EdwardsTest
 from analysis.ergodicity import Ergodicity
-from analysis.io import DataError, VolumeData, load_volumes
+from analysis.io import DataError, VolumeData, load_volumes, unsettled_warnings
+from analysis.render import (Cell, Section, Table, columns_table, error_key, figure, format_quantity,
+                             format_value, kv_table, label, render, scene_view, verdict_class)
 
-__all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES"]
+__all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES", "FIGURE_TITLES"]
 
 FIGURES = {
-    "fig1_histograms": "Fig. 1 - volume histogram evolution rho_i(V)",
-    "fig2_ks_distances": "Fig. 2 - KS distances D[rho_i, rho_i+k], k = 1..K (black to yellow), eps* dashed",
-    "fig3_invariant": "Fig. 3 - equilibrium step I(A) and invariant \u27e8V\u27e9(A)",
-    "fig4_ergodicity": "Fig. 4 - D^A(n) against eps*(n)",
-    "fig5_edwards": "Fig. 5 - overlapping histograms: log ratios, histograms and fits",
+    "fig1_histograms": "Volume histograms ρᵢ(V) of the replicas at selected taps i (one amplitude): "
+                       "their evolution towards the invariant histogram.",
+    "fig2_ks_distances": "KS distances D[ρᵢ, ρᵢ₊ₖ] against the tap i for k = 1..K (colour: k, black to "
+                         "yellow), the critical value ε* (dashed) and I(A) (solid).",
+    "fig3_invariant": "The equilibrium step I(A) and the invariant mean volume ⟨V⟩(A), with its standard error.",
+    "fig4_ergodicity": "D^A(n) of the long trajectories against the critical value ε*(n).",
+    "fig5_edwards": "Overlapping histograms: ln(ρ_A1/ρ_A2) against V with the linear fit (and the fit over "
+                    "the crossover region), over the two histograms.",
+}
+#: Short titles (the contents list).
+FIGURE_TITLES = {
+    "fig1_histograms": "volume histograms ρᵢ(V)",
+    "fig2_ks_distances": "KS distances D[ρᵢ, ρᵢ₊ₖ]",
+    "fig3_invariant": "I(A) and ⟨V⟩(A)",
+    "fig4_ergodicity": "D^A(n) against ε*(n)",
+    "fig5_edwards": "overlapping histograms",
 }
 
 
 def format_number(x) -> str:
-    """The one way numbers are written in report.html / report.md."""
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if x is None:
-        return "n/a"
-    if isinstance(x, (int, np.integer)):
-        return str(int(x))
-    x = float(x)
-    if math.isnan(x):
-        return "NaN"
-    return f"{x:.6g}"
+    """A number without an error as the reports write it (:func:`analysis.render.format_value`)."""
+    return format_value(x)
 
 
 def _clean(o):
@@ -95,7 +97,8 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         if c.n_dropped:
             notes.append(f"A={a:g}: {c.n_dropped} incomplete replica(s) dropped, {c.n_replicas} used")
         if not c.converged:
-            notes.append(f"A={a:g}: {c.reason}; its invariant histogram is the last tap "
+            # the reason itself is stated once, in the convergence table
+            notes.append(f"A={a:g}: {c.verdict or 'never converges'}; its invariant histogram is the last tap "
                          f"({'untested' if not c.testable else 'not converged'}, interpret with care)")
     if not conv:
         raise DataError(f"{data.source}: no amplitude has a completed replica; nothing to analyse "
@@ -142,15 +145,13 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
                                    amplitudes=(a1, a2), bins=bins, min_count=min_count,
                                    alpha=alpha).run().results)
         except ValueError as exc:
-            edw_skipped.append({"amplitudes": [a1, a2], "reason": str(exc)})
-            notes.append(f"Edwards test A={a1:g}/{a2:g} skipped: {exc}")
-    warnings = [f"A={a:g}: {c['unsettled']} of {c['measured']} measurements reached the interval cap "
-                "before the settling rule saw the packing settle: those beds were measured unsettled "
-                "(raise [tapping] interval; docs/settling.md)"
-                for a, c in sorted(data.settling.items()) if c["unsettled"]]
+            edw_skipped.append({"amplitudes": [a1, a2], "reason": str(exc)})  # stated once, in the Edwards section
+    warnings = unsettled_warnings(data.settling)
     summary = {
         "source": data.source, "measure": data.measure, "engine": data.engine,
         "engine_version": data.engine_version, "n_particles": data.n_particles,
+        "box_lengths": list(data.box_lengths) if data.box_lengths else None,
+        "scene_text": data.scene_text,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "settings": {"K": K, "alpha": alpha, "c_method": c_method, "bins": bins, "min_count": min_count},
         "amplitudes": sorted(conv),
@@ -189,143 +190,156 @@ def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None)
 
 
 # ---------------------------------------------------------------------------- rendering
-def _rows(d: dict, skip=()):
-    for k, v in d.items():
-        if k in skip:
-            continue
-        if isinstance(v, dict):
-            for k2, v2 in _rows(v):
-                yield f"{k}.{k2}", v2
-        elif isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-            yield k, ", ".join(format_number(x) for x in v)
-        elif isinstance(v, (bool, int, float)) or v is None:
-            yield k, format_number(v)
-        else:
-            yield k, str(v)
+#: The prose of the report's sections (one copy: the HTML and the Markdown templates both show it).
+PROSE = {
+    "convergence": (
+        "I(A) is the first tap i with D[ρᵢ, ρᵢ₊ₖ] < ε* for every k = 1..K, where "
+        "ε* = c(α) √((n₁ + n₂)/(n₁ n₂)). The invariant histogram is one tap's (the last) over all "
+        "replicas; ⟨V⟩ and ⟨φ⟩ average each replica over the taps past I(A), with standard errors "
+        "over the independent replicas. A test that cannot fail (too few replicas or taps) is "
+        "reported as 'cannot tell', never as converged."),
+    "ergodicity": (
+        "D^A(n) is the KS distance between n uncorrelated samples of one long trajectory (after "
+        "its burn-in, subsampled at the stride) and the invariant ensemble histogram at the same "
+        "amplitude, against ε*(n). The ergodicity gap is the saturation value of D^A(n) minus ε* "
+        "at the largest n."),
+    "edwards": (
+        "Under Edwards' canonical assumption ln(ρ_A1/ρ_A2) = (1/X_A2 − 1/X_A1) V + const over the "
+        "volumes both invariant histograms cover: the slope is the difference of the inverse "
+        "compactivities; a significant curvature or a failed χ² rejects the linear form."),
+    "no_ergodicity": "No long trajectory in the data: ergodicity not tested.",
+    "no_edwards": "No Edwards test (fewer than two amplitudes with an ensemble).",
+}
+
+_META = ("source", "measure", "engine", "engine_version", "n_particles", "box_lengths", "created")
 
 
-def _html_table(d: dict, skip=()) -> str:
-    body = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in _rows(d, skip))
-    return f"<table>{body}</table>"
+def _amp_head(a) -> str:
+    return f"A = {format_value(a)}"
 
 
-def _md_table(d: dict, skip=()) -> str:
-    lines = ["| quantity | value |", "| --- | --- |"]
-    lines += [f"| {k} | {v.replace('|', '/')} |" for k, v in _rows(d, skip)]
-    return "\n".join(lines)
-
-
-def _overview(summary):
+def _overview(summary) -> Table:
+    """One row per amplitude: the verdicts and the means a referee reads first."""
+    settling = summary.get("settling") or {}
+    cols = ["A", "I(A)", "⟨V⟩", "⟨φ⟩", "ergodicity", label("ergodicity_gap")]
+    if settling:
+        cols.append("measured unsettled")
     rows = []
     for a in summary["amplitudes"]:
         c = summary["convergence"][_key(a)]
         e = summary["ergodicity"].get(_key(a))
-        rows.append({
-            "A": format_number(a),
-            "I(A)": format_number(c["I"]) if c["converged"] else c.get("verdict") or "never converges",
-            "\u27e8V\u27e9": f"{format_number(c['mean_volume'])} ± {format_number(c['mean_volume_se'])}",
-            "\u27e8phi\u27e9": (f"{format_number(c['mean_phi'])} ± {format_number(c['mean_phi_se'])}"
-                      if c["mean_phi"] is not None else "n/a (N unknown)"),
-            "ergodicity": f"{e['verdict']} (gap {format_number(e['ergodicity_gap'])})" if e else "no trajectory",
-        })
-    return rows
+        verdict = c.get("verdict") or ("converged" if c["converged"] else "never converges")
+        row = [Cell(format_value(a), "key"),
+               Cell(format_value(c["I"]), "num") if c["converged"] else Cell(verdict, verdict_class(verdict)),
+               Cell(format_value(c["mean_volume"], c["mean_volume_se"]), "num"),
+               Cell(format_value(c["mean_phi"], c["mean_phi_se"]), "num") if c["mean_phi"] is not None
+               else Cell("n/a (N unknown)", "text")]
+        if e:
+            row += [Cell(e["verdict"], verdict_class(e["verdict"]) or "text"),
+                    Cell(format_value(e["ergodicity_gap"], e.get(error_key("ergodicity_gap", e) or "", None)), "num")]
+        else:
+            row += [Cell("no trajectory", "text"), Cell("—", "num")]
+        if settling:
+            st = settling.get(_key(a))
+            row.append(Cell(f"{st['unsettled']} of {st['measured']}" if st else "—",
+                            "bad" if st and st["unsettled"] else "num"))
+        rows.append(row)
+    return Table(cols, rows, caption="Per amplitude")
 
 
-CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
-h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
-table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top}
-th{background:#f4f4f4;font-weight:600}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #eee}
-figcaption{font-size:.9em;color:#555}.verdict{font-weight:600}.note{color:#8a4b00}
-.warning{color:#fff;background:#b00020;padding:.5em .8em;font-weight:600}
-"""
+def _edwards_overview(summary) -> Table | None:
+    rows = []
+    for e in summary["edwards"]:
+        a1, a2 = e["amplitudes"]
+        rows.append([Cell(f"{format_value(a1)} / {format_value(a2)}", "key"),
+                     Cell(e["verdict"], verdict_class(e["verdict"]) or "text"),
+                     Cell(format_value(e["slope"], e.get("slope_err")), "num"),
+                     Cell(format_quantity("chi2_p_value", e["chi2_p_value"]), "num"),
+                     Cell(format_quantity("f_p_value", e["f_p_value"]), "num")])
+    for s in summary["edwards_skipped"]:
+        a1, a2 = s["amplitudes"]
+        rows.append([Cell(f"{format_value(a1)} / {format_value(a2)}", "key"),
+                     Cell("skipped", "unsure"), Cell("—", "num"), Cell("—", "num"), Cell("—", "num")])
+    if not rows:
+        return None
+    return Table(["A₁ / A₂", "Edwards", label("inverse_compactivity_difference"), label("chi2_p_value"),
+                  label("f_p_value")], rows, caption="Edwards' test per pair of amplitudes")
+
+
+def _view(summary, figs: dict, title: str, data_view=None) -> dict:
+    """Everything the report templates show, built once for the HTML and the Markdown."""
+    amps = summary["amplitudes"]
+    settings = summary["settings"]
+    same = tuple(k for k in ("K", "alpha") if all(summary["convergence"][_key(a)].get(k) == settings.get(k)
+                                                 for a in amps))
+    conv = columns_table({_amp_head(a): summary["convergence"][_key(a)] for a in amps},
+                         context="convergence", skip=same, corner="quantity",
+                         order=("verdict", "I", "mean_volume", "mean_phi"), id="convergence-results")
+    erg = (columns_table({_amp_head(float(k)): e for k, e in summary["ergodicity"].items()},
+                         context="ergodicity", corner="quantity", order=("verdict", "ergodicity_gap"),
+                         id="ergodicity-results")
+           if summary["ergodicity"] else None)
+    edw = (columns_table({f"A = {format_value(e['amplitudes'][0])} / {format_value(e['amplitudes'][1])}": e
+                          for e in summary["edwards"]}, context="edwards", skip=("amplitudes",),
+                         corner="quantity", order=("verdict", "slope"), id="edwards-results")
+           if summary["edwards"] else None)
+    skipped = [(f"A = {format_value(s['amplitudes'][0])} / {format_value(s['amplitudes'][1])}", s["reason"])
+               for s in summary["edwards_skipped"]]
+    meta = {k: summary[k] for k in _META if summary.get(k) is not None}
+    data_tables = [kv_table(meta, caption="Provenance"),
+                   kv_table(settings, caption="Analysis settings")]
+    settling = summary.get("settling") or {}
+    settle = (Table(["A", label("measured"), label("unsettled")],
+                    [[Cell(format_value(float(k)), "key"), Cell(format_value(c["measured"]), "num"),
+                      Cell(format_value(c["unsettled"]), "bad" if c["unsettled"] else "num")]
+                     for k, c in settling.items()], caption="Settling of the stored measurements")
+              if settling else None)
+    figures = {name: figure(figs[name]["png"], FIGURES[name], name) for name in FIGURES if name in figs}
+    numbers = {name: i + 1 for i, name in enumerate(figures)}
+    for name, f in figures.items():
+        f.number = numbers[name]
+    sections = {
+        "overview": Section("overview", "Verdicts at a glance"),
+        "scene": Section("scene", "The scene and the data"),
+        "convergence": Section("convergence", "Convergence of the ensemble histograms"),
+        "ergodicity": Section("ergodicity", "Ergodicity"),
+        "edwards": Section("edwards", "Edwards' canonical assumption"),
+    }
+    for i, s in enumerate(sections.values()):
+        s.number = i + 1
+    def figs_of(*names):
+        return [Section(n, f"Figure {numbers[n]}: {FIGURE_TITLES[n]}") for n in names if n in figures]
+
+    sections["convergence"].children = figs_of("fig1_histograms", "fig2_ks_distances", "fig3_invariant") + [
+        Section(conv.id, "Results per amplitude")]
+    if erg:
+        sections["ergodicity"].children = figs_of("fig4_ergodicity") + [Section(erg.id, "Results per amplitude")]
+    sections["edwards"].children = figs_of("fig5_edwards") + (
+        [Section(edw.id, "Results per pair")] if edw else []) + (
+        [Section("edwards-skipped", "Pairs not tested")] if skipped else [])
+    contents = list(sections.values())
+    if summary["warnings"]:
+        contents.insert(0, Section("warnings", f"Warnings ({len(summary['warnings'])})"))
+    src = Path(summary["source"]).name
+    subtitle = " · ".join(x for x in (
+        f"data {src}", f"engine {summary['engine']} {summary.get('engine_version') or ''}".strip()
+        if summary.get("engine") else "", f"measure {summary['measure']}", f"written {summary['created']}") if x)
+    scene = scene_view({"scene": summary.get("scene_text")})
+    return dict(title=title, subtitle=subtitle, warnings=summary["warnings"], notes=summary["notes"],
+                contents=contents, sec=sections, overview=_overview(summary),
+                edwards_overview=_edwards_overview(summary), scene=scene, data_tables=data_tables,
+                settling=settle, conv_table=conv, erg_table=erg, edw_table=edw, edw_skipped=skipped,
+                figs=figures, fignum=numbers, prose=PROSE,
+                footer=f"tapsuite analysis report · {src} · {summary['created']} · the numbers in full "
+                       "precision are in summary.json beside this file")
 
 
 def _render_html(summary, figs: dict, title: str) -> str:
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-             f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
-    for w in summary["warnings"]:
-        parts.append(f"<p class='warning'>WARNING: {html.escape(w)}</p>")
-    meta = {k: summary[k] for k in ("source", "measure", "engine", "engine_version", "n_particles", "created")}
-    parts.append(_html_table({**meta, **{"settings": summary["settings"]}}))
-    ov = _overview(summary)
-    parts.append("<h2>Overview</h2><table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in ov[0]) + "</tr>")
-    for r in ov:
-        parts.append("<tr>" + "".join(f"<td>{html.escape(v)}</td>" for v in r.values()) + "</tr>")
-    parts.append("</table>")
-    if summary["notes"]:
-        parts.append("<ul>" + "".join(f"<li class='note'>{html.escape(n)}</li>" for n in summary["notes"]) + "</ul>")
-
-    def fig(name):
-        if name not in figs:
-            return ""
-        data = base64.b64encode(Path(figs[name]["png"]).read_bytes()).decode("ascii")
-        return (f"<figure id='{name}'><img alt='{html.escape(FIGURES[name])}' src='data:image/png;base64,{data}'>"
-                f"<figcaption>{html.escape(FIGURES[name])}</figcaption></figure>")
-
-    parts.append("<h2>Convergence of the ensemble histograms</h2>")
-    parts.append("<p>I(A) is the first tap i with D[rho_i, rho_i+k] &lt; eps* for every k = 1..K "
-                 "(eps* = c(alpha) sqrt((n1+n2)/(n1 n2))). The invariant histogram is one tap's "
-                 "(the last) over all replicas; &lt;V&gt; and &lt;phi&gt; average each replica over the "
-                 "taps past I(A), with standard errors over the independent replicas.</p>")
-    parts.append(fig("fig1_histograms") + fig("fig2_ks_distances") + fig("fig3_invariant"))
-    for a in summary["amplitudes"]:
-        c = summary["convergence"][_key(a)]
-        state = f"I = {format_number(c['I'])}" if c["converged"] else c.get("verdict") or "never converges"
-        parts.append(f"<h3>A = {format_number(a)}: <span class='verdict'>{state}</span></h3>")
-        parts.append(_html_table(c))
-    parts.append("<h2>Ergodicity</h2>")
-    if summary["ergodicity"]:
-        parts.append(fig("fig4_ergodicity"))
-        for k, e in summary["ergodicity"].items():
-            parts.append(f"<h3>A = {format_number(float(k))}: <span class='verdict'>{html.escape(e['verdict'])}</span>"
-                         f" (gap {format_number(e['ergodicity_gap'])})</h3>")
-            parts.append(_html_table(e))
-    else:
-        parts.append("<p>No long trajectory in the data: ergodicity not tested.</p>")
-    parts.append("<h2>Edwards' canonical assumption (overlapping histograms)</h2>")
-    if summary["edwards"]:
-        parts.append("<p>ln(rho_A1/rho_A2) = (1/X_A2 - 1/X_A1) V + const under Edwards; the slope is "
-                     "the difference of inverse compactivities.</p>")
-        parts.append(fig("fig5_edwards"))
-        for e in summary["edwards"]:
-            a1, a2 = e["amplitudes"]
-            parts.append(f"<h3>A = {format_number(a1)} / {format_number(a2)}: "
-                         f"<span class='verdict'>{html.escape(e['verdict'])}</span></h3>")
-            parts.append(_html_table(e))
-    else:
-        parts.append("<p>No Edwards test (fewer than two amplitudes, or no overlap).</p>")
-    for s in summary["edwards_skipped"]:
-        parts.append(f"<p class='note'>Skipped {html.escape(str(s['amplitudes']))}: {html.escape(s['reason'])}</p>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
+    return render("report.html.j2", **_view(summary, figs, title))
 
 
 def _render_md(summary, figs: dict, title: str) -> str:
-    out = [f"# {title}", ""]
-    out += [f"> **WARNING:** {w}" for w in summary["warnings"]] + ([""] if summary["warnings"] else [])
-    meta = {k: summary[k] for k in ("source", "measure", "engine", "engine_version", "n_particles", "created")}
-    out += [_md_table({**meta, "settings": summary["settings"]}), "", "## Overview", ""]
-    ov = _overview(summary)
-    out.append("| " + " | ".join(ov[0]) + " |")
-    out.append("|" + " --- |" * len(ov[0]))
-    out += ["| " + " | ".join(r.values()) + " |" for r in ov]
-    out.append("")
-    out += [f"- {n}" for n in summary["notes"]]
-    for name in FIGURES:
-        if name in figs:
-            out += ["", f"![{FIGURES[name]}]({Path(figs[name]['png']).name})"]
-    out += ["", "## Convergence", ""]
-    for a in summary["amplitudes"]:
-        out += [f"### A = {format_number(a)}", "", _md_table(summary["convergence"][_key(a)]), ""]
-    out += ["## Ergodicity", ""]
-    for k, e in summary["ergodicity"].items():
-        out += [f"### A = {format_number(float(k))}: {e['verdict']}", "", _md_table(e), ""]
-    out += ["## Edwards", ""]
-    for e in summary["edwards"]:
-        out += [f"### A = {format_number(e['amplitudes'][0])} / {format_number(e['amplitudes'][1])}: "
-                f"{e['verdict']}", "", _md_table(e), ""]
-    return "\n".join(out) + "\n"
+    return render("report.md.j2", **_view(summary, figs, title))
 
 
 def write_figures(source, outdir, *, measure: str = "volume", n_particles: int | None = None,

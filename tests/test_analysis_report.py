@@ -2,15 +2,18 @@
 
 import base64
 import json
+import re
 import shutil
-import subprocess
+from html import escape
 
 import numpy as np
 import pytest
 
 from analysis.io import VolumeData
-from analysis.report import FIGURES, format_number, write_report
+from analysis.render import label
+from analysis.report import FIGURES, write_report
 from analysis.store import ResultsStore
+from report_browser import layout, screenshot
 
 AMPS = [6.0, 7.5, 8.0]
 N = 1000
@@ -24,9 +27,46 @@ def _ar(rng, shape, phi):
     return z
 
 
+SCENE = """\
+name = "synthetic"
+description = "three amplitudes; 7.5 drifts without relaxing"
+
+[system]
+n_particles = 1000
+phi_initial = 0.2
+gravity = 1.0
+
+[restitution]
+law = "power"
+e0 = 0.5
+u0 = 1.0
+p = 2.0
+
+[settling]
+rule = "converged"
+check_every = 5.0
+window = 20.0
+tolerance = 1e-3
+kinetic_energy = 5e-3
+
+[tapping]
+amplitudes = [6.0, 7.5, 8.0]
+interval = 150.0
+taps = 70
+
+[ensemble]
+replicas = 600
+seed = 2012
+
+[trajectory]
+taps = 1500
+amplitudes = [6.0, 8.0]
+"""
+
+
 def _make_store(path, R=600, T=70, L=1500):
     rng = np.random.default_rng(42)
-    s = ResultsStore.create(path, scene_text="[system]\nn_particles = 1000\n", engine="synthetic",
+    s = ResultsStore.create(path, scene_text=SCENE, engine="synthetic",
                             engine_version="0", amplitudes=AMPS, replicas=R, taps=T,
                             seeds=np.arange(R, dtype=np.uint64), n_particles=N, box_lengths=(10.0, 10.0),
                             trajectories={6.0: L, 8.0: L})
@@ -47,17 +87,6 @@ def _make_store(path, R=600, T=70, L=1500):
     s.close()
 
 
-def _numbers(o, path=""):
-    if isinstance(o, dict):
-        for k, v in o.items():
-            yield from _numbers(v, f"{path}.{k}")
-    elif isinstance(o, list):
-        for i, v in enumerate(o):
-            yield from _numbers(v, f"{path}[{i}]")
-    elif isinstance(o, (int, float)) and not isinstance(o, bool):
-        yield path, o
-
-
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     d = tmp_path_factory.mktemp("report")
@@ -66,7 +95,20 @@ def report(tmp_path_factory):
     return d / "out", summary
 
 
-def test_report_files_figures_and_numbers(report):
+def _shown_keys(d, context, path=""):
+    """(path, label) of every entry of a result dict the report must show (errors ride with
+    their values; nested dicts by their entries)."""
+    from analysis.render import _is_error_key
+    for k, v in d.items():
+        if _is_error_key(k, d):
+            continue
+        if isinstance(v, dict) and v:
+            yield from _shown_keys(v, f"{context}.{k}", f"{path}.{k}")
+        else:
+            yield f"{path}.{k}", label(k, context)
+
+
+def test_report_files_figures_and_labels(report):
     out, summary = report
     for name in ("report.html", "report.md", "summary.json"):
         assert (out / name).stat().st_size > 0
@@ -80,14 +122,58 @@ def test_report_files_figures_and_numbers(report):
         png = (out / f"{name}.png").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
         assert base64.b64encode(png).decode() in html
-        assert f"{name}.png" in md
-    assert "src='file:" not in html and "http" not in html.split("<style>")[0]
-    # every number of the summary is written in the HTML (and the Markdown)
-    nums = list(_numbers({k: v for k, v in summary.items() if k != "figures"}))
-    assert len(nums) > 100
-    for where, x in nums:
-        assert format_number(x) in html, where
-        assert format_number(x) in md, where
+        assert f"({name}.png)" in md
+    # no link out of the page: every image a data: URI, every link an anchor of the page
+    srcs = re.findall(r"<img[^>]*\ssrc=\"([^\"]*)\"", html)
+    assert len(srcs) == len(FIGURES) and all(s.startswith("data:image/png;base64,") for s in srcs)
+    hrefs = re.findall(r"href=\"([^\"]*)\"", html)
+    ids = set(re.findall(r"\sid=\"([^\"]*)\"", html))
+    assert hrefs and all(h.startswith("#") and h[1:] in ids for h in hrefs)
+    assert "<link" not in html and "@import" not in html and "url(" not in html
+    # every quantity of every verdict is shown under its label, and no raw snake_case key heads a row
+    lhtml, lmd = html.lower(), md.lower()  # row headings are in sentence case
+    for section, context in (("convergence", "convergence"), ("ergodicity", "ergodicity")):
+        for amp, res in summary[section].items():
+            for where, lab in _shown_keys(res, context, f"{section}[{amp}]"):
+                assert escape(lab.lower(), quote=False) in lhtml and lab.lower() in lmd, (where, lab)
+    for e in summary["edwards"]:
+        for where, lab in _shown_keys(e, "edwards", "edwards"):
+            assert escape(lab.lower(), quote=False) in lhtml, (where, lab)
+            assert lab.lower().replace("|", "\\|") in lmd, (where, lab)
+    for row_head in re.findall(r"<th scope=\"row\"[^>]*>([^<]*)</th>", html):
+        assert not re.fullmatch(r"[a-z0-9]+(_[a-z0-9]+)+", row_head), row_head
+
+
+def test_report_has_contents_scene_and_rounded_numbers(report):
+    out, summary = report
+    html = (out / "report.html").read_text(encoding="utf-8")
+    md = (out / "report.md").read_text(encoding="utf-8")
+    # a contents list of the sections, in order, linking their headings
+    nav = html[html.index("<nav class=\"contents\""):html.index("</nav>")]
+    for sid in ("overview", "scene", "convergence", "ergodicity", "edwards", "fig1_histograms",
+                "convergence-results"):
+        assert f"href=\"#{sid}\"" in nav, sid
+    assert "**Contents**" in md and "[Ergodicity](#ergodicity)" in md and "<a id=\"ergodicity\"></a>" in md
+    # the scene: the law and its parameters, the interval cap, the settling rule, N, replicas x taps, seed
+    for text in ("power (e0 = 0.5, u0 = 1, p = 2)", "Tap interval cap", "converged (checked every 5",
+                 "600 × 70", "2012", "6, 7.5, 8", "1500 taps at A = 6, 8"):
+        assert text in html and text in md, text
+    # the numbers of the Markdown overview are rounded to their errors
+    rows = re.findall(r"^\| (\d+(?:\.\d+)?) \| [^|]+ \| ([-\d.]+) ± ([\d.]+) \| ([-\d.]+) ± ([\d.]+) \|", md, re.M)
+    assert len(rows) == 3
+    for a, v, dv, phi, dphi in rows:
+        c = summary["convergence"][repr(float(a))]
+        for text, err, x, xerr in ((v, dv, c["mean_volume"], c["mean_volume_se"]),
+                                   (phi, dphi, c["mean_phi"], c["mean_phi_se"])):
+            sig = err.replace(".", "").lstrip("0")
+            assert 1 <= len(sig) <= 2, err                              # the error: 1-2 figures
+            dec = len(err.split(".")[1]) if "." in err else 0
+            assert (len(text.split(".")[1]) if "." in text else 0) == dec  # the value: the same place
+            assert float(text) == pytest.approx(x, abs=0.51 * 10 ** -dec)
+            assert float(err) == pytest.approx(xerr, abs=0.51 * 10 ** -dec)
+    # the 6-figure noise of the old report is gone: no error printed beyond two figures
+    for err in re.findall(r"± ([\d.]+)", md + html):
+        assert len(err.replace(".", "").lstrip("0")) <= 2, err
 
 
 def test_report_contents_are_right(report):
@@ -119,22 +205,16 @@ def test_report_from_npz_without_n_particles_has_no_phi(tmp_path):
 
 
 def test_report_renders_in_headless_chromium(report, tmp_path):
-    exe = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
-    if exe is None:
-        pytest.skip("chromium is not installed (setup.sh installs it via apt when run as root)")
     out, _ = report
-    shot = tmp_path / "report.png"
-    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", "--window-size=1200,2000",
-           (out / "report.html").resolve().as_uri()]
-    subprocess.run(cmd, check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    import matplotlib.image as mpimg
-    img = mpimg.imread(shot)
-    assert img.shape[:2] == (2000, 1200)
+    img = screenshot(out / "report.html", tmp_path / "report.png", tmp_path, size=(1280, 2000))
+    assert img.shape[:2] == (2000, 1280)
     # rendered, not blank: a white page has no spread; text and figures give plenty
     assert img[..., :3].std() > 0.05
-    shutil.copy(shot, out / "screenshot.png")  # kept beside the report for a human look
+    # the page fits a 1280-px window: no table wider than its box, every figure decoded
+    lay = layout(out / "report.html", tmp_path, width=1280)
+    assert lay["page"] <= lay["window"] and lay["tables"] == [], lay
+    assert len(lay["images"]) == len(FIGURES) and all(lay["images"])
+    shutil.copy(tmp_path / "report.png", out / "screenshot.png")  # kept beside the report for a human look
 
 
 def test_amplitudes_without_completed_replicas_are_skipped_with_a_note(tmp_path):
@@ -159,3 +239,27 @@ def test_write_figures_alone(tmp_path):
     paths = write_figures(d, tmp_path, K=5)
     assert set(paths) == {"fig1_histograms", "fig2_ks_distances", "fig3_invariant", "fig5_edwards"}
     assert all(p["png"].exists() and p["svg"].exists() for p in paths.values())
+
+
+def test_warnings_lead_the_report_and_skip_reasons_are_stated_once(tmp_path):
+    rng = np.random.default_rng(7)
+    d = VolumeData(source="far.npz", measure="volume", amplitudes=[1.0, 2.0],
+                   ensembles={1.0: 50 + _ar(rng, (300, 30), 0.5), 2.0: 80 + _ar(rng, (300, 30), 0.5)},
+                   n_particles=100, settling={1.0: {"measured": 9000, "unsettled": 12},
+                                              2.0: {"measured": 9000, "unsettled": 0}})
+    s = write_report(d, tmp_path / "out", K=5)
+    assert len(s["warnings"]) == 1 and "12 of 9000" in s["warnings"][0]
+    assert len(s["edwards_skipped"]) == 1 and s["edwards"] == []   # disjoint histograms: no overlap
+    reason = s["edwards_skipped"][0]["reason"]
+    html = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
+    md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    for text, contents in ((html, '<nav class="contents"'), (md, "**Contents**")):
+        # the warning before everything else, the contents list after it
+        assert text.index("12 of 9000") < text.index(contents) < text.index("Verdicts at a glance", text.index(contents))
+    assert 'class="alert warnings" role="alert"' in html and "> **Warnings**" in md
+    # the skip reason once, in the Edwards section; the overview only says "skipped"
+    assert html.count(escape(reason, quote=False)) == 1 and md.count(reason) == 1
+    assert html.index(escape(reason, quote=False)) > html.index('id="edwards"')
+    assert not any(reason in n for n in s["notes"])
+    # the settling counts in a table of their own, the unsettled one marked
+    assert "Settling of the stored measurements" in html and '<td class="bad">12</td>' in html
