@@ -1,20 +1,28 @@
 """Engine-vs-engine comparison reports (validation.compare)."""
 
+import base64
 import json
 import math
+import re
+import shutil
+from html import escape
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from analysis.store import ResultsStore
+from report_browser import layout, screenshot
 from validation.compare import EngineComparison, write_comparison
 
+SCENE = (Path(__file__).parents[1] / "scenes" / "validation.toml").read_text()
 
-def make_store(path, volumes_by_amp, *, engine, seeds=None, n=30, box=(4.0, 4.0)):
+
+def make_store(path, volumes_by_amp, *, engine, seeds=None, n=30, box=(4.0, 4.0), scene_text="# test\n"):
     amps = sorted(volumes_by_amp)
     reps, taps1 = next(iter(volumes_by_amp.values())).shape
     seeds = np.arange(reps, dtype=np.uint64) if seeds is None else seeds
-    with ResultsStore.create(path, scene_text="# test\n", engine=engine, engine_version="0",
+    with ResultsStore.create(path, scene_text=scene_text, engine=engine, engine_version="0",
                              amplitudes=amps, replicas=reps, taps=taps1 - 1, seeds=seeds,
                              n_particles=n, box_lengths=box) as st:
         for a in amps:
@@ -66,6 +74,70 @@ def test_report_files(tmp_path):
     assert doc["a"]["engine"] == "edmd" and doc["b"]["engine"] == "lammps"
     assert "holds" in (out / "comparison.md").read_text()
     assert res["spearman"]["volume"] is None  # two amplitudes: no trend verdict
+
+
+@pytest.fixture(scope="module")
+def comparison(tmp_path_factory):
+    """Four amplitudes, ten paired replicas: B a little denser at the two highest amplitudes."""
+    d = tmp_path_factory.mktemp("comparison")
+    rng = np.random.default_rng(8)
+    va = {a: 260.0 + a + rng.normal(0, 1.5, (10, 21)) for a in (4.5, 6.0, 7.5, 8.0)}
+    vb = {a: v + rng.normal(0, 1.0, v.shape) - (3.0 if a > 7 else 0.0) for a, v in va.items()}
+    a = make_store(d / "edmd.h5", va, engine="edmd", n=250, scene_text=SCENE)
+    b = make_store(d / "lammps.h5", vb, engine="lammps", n=250,
+                   scene_text=SCENE.replace("replicas = 10", "replicas = 4"))
+    res = write_comparison(a, b, d / "cmp")
+    return d / "cmp", res
+
+
+def test_comparison_html_is_self_contained_and_readable(comparison):
+    out, res = comparison
+    html = (out / "comparison.html").read_text(encoding="utf-8")
+    md = (out / "comparison.md").read_text(encoding="utf-8")
+    # the figures embedded, not linked: every image a data: URI of a PNG written beside the page
+    srcs = re.findall(r"<img[^>]*\ssrc=\"([^\"]*)\"", html)
+    assert len(srcs) == len(res["figures"]) == 4
+    assert all(s.startswith("data:image/png;base64,") for s in srcs)
+    for name in res["figures"].values():
+        assert base64.b64encode((out / name).read_bytes()).decode() in html
+        assert f"({name})" in md
+    hrefs = re.findall(r"href=\"([^\"]*)\"", html)
+    ids = set(re.findall(r"\sid=\"([^\"]*)\"", html))
+    assert hrefs and all(h.startswith("#") and h[1:] in ids for h in hrefs)
+    # a contents list; the scenes of both files, their difference marked
+    nav = html[html.index('<nav class="contents"'):html.index("</nav>")]
+    for sid in ("verdicts", "files", "measure-volume", "measure-bulk-volume"):
+        assert f'href="#{sid}"' in nav
+    assert "power (e0 = 0.5, u0 = 1, p = 2)" in html and "20261212" in html
+    assert re.search(r'<td class="differs[^"]*">10 × 20</td><td class="differs[^"]*">4 × 20</td>', html)
+    assert "**10 × 20**" in md
+    # the old 15-column table is two tables per measure, values with their errors in one cell
+    heads = re.findall(r"<thead><tr>(.*?)</tr></thead>", html)
+    assert max(h.count("<th") for h in heads) <= 9
+    # rounded to their errors: the Markdown's <phi> cells
+    cells = re.findall(r"\| (0\.\d+) ± (0\.\d+) \|", md)
+    assert len(cells) >= 16
+    for v, e in cells:
+        assert 1 <= len(e.replace(".", "").lstrip("0")) <= 2 and len(v) == len(e)
+    rows = {(r["amplitude"], r["measure"]): r for r in res["rows"]}
+    r = rows[(6.0, "volume")]
+    from analysis.render import format_value
+    assert format_value(r["mean_phi_a"], r["se_phi_a"]) in md and escape(format_value(r["mean_phi_b"], r["se_phi_b"])) in html
+    # every verdict once, as a badge, in the HTML; in the Markdown as a list
+    for v in res["verdicts"]:
+        assert html.count(escape(v["claim"], quote=False)) == 1
+        assert f"**{'holds' if v['holds'] else 'FAILS'}**: {v['claim']}" in md
+    assert "<phi>" not in html and "sigma" not in md
+
+
+def test_comparison_renders_in_headless_chromium(comparison, tmp_path):
+    out, _ = comparison
+    img = screenshot(out / "comparison.html", tmp_path / "comparison.png", tmp_path, size=(1280, 2000))
+    assert img.shape[:2] == (2000, 1280) and img[..., :3].std() > 0.05
+    lay = layout(out / "comparison.html", tmp_path, width=1280)
+    assert lay["page"] <= lay["window"] and lay["tables"] == [], lay  # every table fits 1280 px
+    assert len(lay["images"]) == 4 and all(lay["images"])
+    shutil.copy(tmp_path / "comparison.png", out / "screenshot.png")  # kept for a human look
 
 
 def test_different_systems_refused(tmp_path):

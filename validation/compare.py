@@ -26,7 +26,6 @@ phi(z) difference; the verdict: the contact peaks agree within two bins.
 
 from __future__ import annotations
 
-import html
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -35,10 +34,11 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-__all__ = ["EngineComparison", "write_comparison", "MeasureComparison"]
+__all__ = ["EngineComparison", "write_comparison", "comparison_view", "MeasureComparison"]
 
 MEASURES = ("volume", "bulk_volume")
 SIGMA = 2.0  # means agree when |difference| <= SIGMA * combined standard error
+_MEASURE_WORD = {"volume": "V", "bulk_volume": "bulk V"}
 
 
 @dataclass
@@ -99,6 +99,7 @@ class EngineComparison:
         self.results: dict = {}
 
     def run(self) -> EngineComparison:
+        from analysis.io import settling_counts, unsettled_warnings
         from analysis.ks import eps_star, ks_distance
         from analysis.store import open_results
 
@@ -169,19 +170,22 @@ class EngineComparison:
                          f"bins (A = {a:g}, {st['replicas']} replica pairs)",
                 "holds": bool(abs(st["first_peak_a"] - st["first_peak_b"]) <= 2 * st["bin_width"] + 1e-12),
                 "detail": f"r = {st['first_peak_a']:.3f} vs {st['first_peak_b']:.3f}; "
-                          f"max |phi_a(z) - phi_b(z)| = {st['phi_max_difference']:.3g}",
+                          f"max |φ_{labels[0]}(z) − φ_{labels[1]}(z)| = {st['phi_max_difference']:.3g}",
             })
+        warnings = (unsettled_warnings({a: c for a, c in settling_counts(ra).items() if a in amps}, labels[0])
+                    + unsettled_warnings({a: c for a, c in settling_counts(rb).items() if a in amps}, labels[1]))
         self.results = {
             "a": {"path": str(self.a_path), "engine": ra.engine, "engine_version": ra.engine_version,
-                  "label": labels[0], "replicas": ra.replicas, "taps": ra.taps},
+                  "label": labels[0], "replicas": ra.replicas, "taps": ra.taps, "scene_text": ra.scene_text},
             "b": {"path": str(self.b_path), "engine": rb.engine, "engine_version": rb.engine_version,
-                  "label": labels[1], "replicas": rb.replicas, "taps": rb.taps},
+                  "label": labels[1], "replicas": rb.replicas, "taps": rb.taps, "scene_text": rb.scene_text},
             "n_particles": ra.n_particles, "amplitudes": amps, "tail_taps": tail,
             "taps_compared": [first, taps], "paired": paired,
             "paired_replicas": len(common), "alpha": self.alpha,
             "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
             "structure": {repr(a): {k: v for k, v in st.items() if not k.startswith("_")}
                           for a, st in structure.items()},
+            "warnings": warnings,
         }
         self._structure_data = structure
         self._hist = hist
@@ -193,15 +197,16 @@ class EngineComparison:
         for m in MEASURES:
             rs = [r for r in rows if r.measure == m]
             off = [r.amplitude for r in rs if not (r.phi_difference_sigma <= SIGMA)]
+            mv = _MEASURE_WORD[m]
             verdicts.append({
-                "claim": f"<phi>(A) of {la} and {lb} agree within {SIGMA:g} sigma ({m})",
+                "claim": f"⟨φ⟩(A) of {la} and {lb} agree within {SIGMA:g} σ ({mv})",
                 "holds": not off,
                 "detail": ("at every amplitude" if not off else
                            "not at A = " + ", ".join(f"{a:g}" for a in off)),
             })
             ks_off = [r.amplitude for r in rs if not (r.ks_distance <= r.ks_eps_star)]
             verdicts.append({
-                "claim": f"final-tap {m} histograms of {la} and {lb} are compatible (KS, "
+                "claim": f"final-tap {mv} histograms of {la} and {lb} are compatible (KS, "
                          f"{100 * (1 - self.alpha):g} %)",
                 "holds": not ks_off,
                 "detail": ("at every amplitude" if not ks_off else
@@ -211,9 +216,9 @@ class EngineComparison:
                 rho, p = stats.spearmanr([r.mean_phi_a for r in rs], [r.mean_phi_b for r in rs])
                 spearman[m] = {"rho": float(rho), "p": float(p)}
                 verdicts.append({
-                    "claim": f"the <phi>(A) trends of {la} and {lb} have the same ranking ({m})",
+                    "claim": f"the ⟨φ⟩(A) trends of {la} and {lb} have the same ranking ({mv})",
                     "holds": bool(rho >= 0.8 - 1e-9),  # exact rho is a ratio of small integers
-                    "detail": f"Spearman rho = {rho:.3g} (p = {p:.2g})",
+                    "detail": f"Spearman ρ = {rho:.3g} (p = {p:.2g})",
                 })
             else:
                 spearman[m] = None
@@ -221,8 +226,8 @@ class EngineComparison:
                 off = [r.amplitude for r in rs if not (abs(r.paired_phi_difference)
                                                        <= SIGMA * r.paired_phi_difference_se)]
                 verdicts.append({
-                    "claim": f"paired replicas (same beds): no mean phi difference beyond "
-                             f"{SIGMA:g} sigma ({m})",
+                    "claim": f"paired replicas (same beds): no mean φ difference beyond "
+                             f"{SIGMA:g} σ ({mv})",
                     "holds": not off,
                     "detail": ("at every amplitude" if not off else
                                "not at A = " + ", ".join(f"{a:g}" for a in off)),
@@ -268,7 +273,7 @@ class EngineComparison:
         ax1.set_xlabel("r / a")
         ax1.set_ylabel("g(r)")
         ax1.set_title(f"A = {amplitude:g}")
-        ax2.set_xlabel("phi(z)")
+        ax2.set_xlabel(r"$\phi(z)$")
         ax2.set_ylabel("z / a")
         ax1.legend()
         fig.tight_layout()
@@ -307,26 +312,188 @@ class EngineComparison:
             ax.errorbar(x + dx, [r[f"mean_phi_{key}"] for r in rs], yerr=[r[f"se_phi_{key}"] for r in rs],
                         marker="o", capsize=3, label=lab)
         ax.set_xlabel("A")
-        ax.set_ylabel("<phi>" if measure == "volume" else "<phi> (bulk)")
+        ax.set_ylabel(r"$\langle\phi\rangle$" if measure == "volume" else r"$\langle\phi\rangle$ (bulk)")
         ax.legend()
         fig.tight_layout()
         return fig
 
 
-def _fmt(x) -> str:
-    if isinstance(x, float):
-        return "nan" if not math.isfinite(x) else f"{x:.5g}"
-    return str(x)
+# ---------------------------------------------------------------------------- the report
+TEMPLATES = Path(__file__).with_name("templates")
+
+#: The columns of the per-amplitude tables: (row key, which file or None, heading); the
+#: headings name the files by their labels. Keys of a row that no table names are shown too,
+#: in a table of their own (humanised), never dropped.
+_MEANS = ("replicas", "mean_volume_a", "mean_volume_b", "relative_difference_volume",
+          "mean_phi_a", "mean_phi_b", "relative_difference_phi", "phi_difference_sigma")
+_DISTRIBUTIONS = ("ks_distance", "ks_eps_star", "paired_n", "paired_phi_difference")
+_ERRORS = {"mean_volume_a": "se_volume_a", "mean_volume_b": "se_volume_b", "mean_phi_a": "se_phi_a",
+           "mean_phi_b": "se_phi_b", "paired_phi_difference": "paired_phi_difference_se"}
+
+PROSE = {
+    "means": ("Per replica the mean over the taps compared, then the mean and its standard error over "
+              "the completed replicas of each file. ΔV / V and Δφ / φ are ({lb} − {la}) / {la}; "
+              "|Δ⟨φ⟩| / σ is the difference of the means over their combined standard error (they agree "
+              "within {sigma:g} σ)."),
+    "distributions": ("The KS distance between the two files' final-tap ensembles (independent replicas) "
+                      "against the critical value ε*(n₁, n₂) at level α; for the replica seeds both files "
+                      "hold (the same prepared beds), the mean of the paired differences φ_{lb} − φ_{la} "
+                      "over the pairs (paired Δφ) with its standard error."),
+    "structure": ("g(r) (MDAnalysis InterRDF) and the packing profile φ(z) of the final snapshot frames "
+                  "of the replicas both engines dumped; the verdict: the contact peaks agree within two "
+                  "bins."),
+}
 
 
-_COLS = ("amplitude", "measure", "n_a", "n_b", "mean_phi_a", "se_phi_a", "mean_phi_b", "se_phi_b",
-         "relative_difference_phi", "phi_difference_sigma", "relative_difference_volume",
-         "ks_distance", "ks_eps_star", "paired_phi_difference", "paired_phi_difference_se")
+def _headings(la, lb):
+    return {"replicas": f"replicas {la} / {lb}", "n_a": f"replicas {la}", "n_b": f"replicas {lb}",
+            "mean_volume_a": f"⟨V⟩ {la}", "mean_volume_b": f"⟨V⟩ {lb}",
+            "relative_difference_volume": "ΔV / V",
+            "mean_phi_a": f"⟨φ⟩ {la}", "mean_phi_b": f"⟨φ⟩ {lb}",
+            "relative_difference_phi": "Δφ / φ",
+            "phi_difference_sigma": "|Δ⟨φ⟩| / σ", "ks_distance": "KS D",
+            "ks_eps_star": "ε*", "paired_n": "pairs",
+            "paired_phi_difference": "paired Δφ",
+            "first_peak_a": f"g(r) contact peak r, {la}", "first_peak_b": f"g(r) contact peak r, {lb}",
+            "phi_max_difference": f"max |φ_{la}(z) − φ_{lb}(z)|"}
+
+
+def _row_table(rows, keys, heads, caption, id) -> "Table":
+    from analysis.render import Cell, Table, format_quantity, format_value
+
+    cols = ["A"] + [heads.get(k, k) for k in keys]
+    body = []
+    for r in rows:
+        cells = [Cell(format_value(r["amplitude"]), "key")]
+        for k in keys:
+            ek = _ERRORS.get(k)
+            v = r.get(k)
+            e = r.get(ek) if ek else None
+            if k == "replicas":
+                cells.append(Cell(f"{r['n_a']} / {r['n_b']}", "num"))
+                continue
+            if k == "paired_n" and not v:
+                cells.append(Cell("—", "num"))
+                continue
+            if k == "paired_phi_difference" and not r.get("paired_n"):
+                cells.append(Cell("no paired beds", "text"))
+                continue
+            text = format_quantity(k, v, e)
+            cls = "num"
+            if k == "phi_difference_sigma" and isinstance(v, float) and math.isfinite(v):
+                cls = "num ok" if v <= SIGMA else "num bad"
+            if k == "ks_distance" and isinstance(v, float) and math.isfinite(v):
+                cls = "num ok" if v <= r["ks_eps_star"] else "num bad"
+            cells.append(Cell(text, cls))
+        body.append(cells)
+    return Table(cols, body, caption=caption, id=id, wide=len(cols) > 7)
+
+
+def comparison_view(res: dict, figs: dict) -> dict:
+    """Everything comparison.html / comparison.md show (``res``: the results with "figures";
+    ``figs``: {name: PNG path})."""
+    from analysis.render import (Cell, Section, Table, columns_table, figure, format_value, kv_table,
+                                 label, scene_view, verdict_class)
+
+    la, lb = res["a"]["label"], res["b"]["label"]
+    heads = _headings(la, lb)
+    shown = set(_MEANS) | set(_DISTRIBUTIONS) | set(_ERRORS.values()) | {"amplitude", "measure", "n_a", "n_b"}
+    sections = {"verdicts": Section("verdicts", "Verdicts"),
+                "files": Section("files", "The files and the scenes")}
+    measures = []
+    for m in MEASURES:
+        rows = [r for r in res["rows"] if r["measure"] == m]
+        if not rows:
+            continue
+        t0, t1 = res["taps_compared"]
+        mid = f"measure-{m.replace('_', '-')}"
+        means = _row_table(rows, _MEANS, heads, f"Means over taps {t0}–{t1}", f"{mid}-means")
+        dist = _row_table(rows, _DISTRIBUTIONS, heads, "Final-tap histograms and paired beds", f"{mid}-histograms")
+        extra = {f"A = {format_value(r['amplitude'])}": {k: v for k, v in r.items() if k not in shown}
+                 for r in rows}
+        extra_t = (columns_table(extra, context="comparison", caption="Other quantities", id=f"{mid}-other")
+                   if any(extra.values()) else None)
+        mf = {}
+        for kind, cap in (("histograms", f"Final-tap histograms of {label(m, 'measure')} of {la} and {lb} at "
+                                         "each amplitude (densities on common bins)."),
+                          ("phi", f"⟨φ⟩(A) of {la} and {lb} from {label(m, 'measure')}: the mean over the "
+                                  "taps compared, with its standard error over the replicas.")):
+            name = f"{kind}_{m}"
+            if name in figs:
+                mf[kind] = figure(figs[name], cap, f"fig-{kind}-{m.replace('_', '-')}",
+                                  scale=0.9 if kind == "phi" else 1.0)
+        sec = Section(mid, f"Per amplitude: {label(m, 'measure')}")
+        sec.children = [Section(means.id, "means"), Section(dist.id, "histograms and paired beds")]
+        measures.append({"section": sec, "means": means, "dist": dist, "extra": extra_t, "measure": m,
+                         "trend": [mf["phi"]] if "phi" in mf else [],
+                         "hist": [mf["histograms"]] if "histograms" in mf else []})
+        sections[mid] = sec
+    structure = None
+    if res["structure"]:
+        recs = {f"A = {format_value(float(a))}": st for a, st in res["structure"].items()}
+        sfigs = [figure(figs[f"structure_A{a}"], f"g(r) and φ(z) at A = {format_value(float(a))} "
+                                                 f"({st['replicas']} replica pairs): {la} and {lb} overlaid.",
+                        f"fig-structure-{i}")
+                 for i, (a, st) in enumerate(res["structure"].items()) if f"structure_A{a}" in figs]
+        slabels = {k: heads[k] for k in ("first_peak_a", "first_peak_b", "phi_max_difference")}
+        slabels["replicas"] = "replica pairs"
+        structure = {"table": columns_table(recs, context="structure", labels=slabels, id="structure-results",
+                                            corner="quantity"), "figures": sfigs}
+        sections["structure"] = Section("structure", "Structure: g(r) and φ(z)")
+    for i, s in enumerate(sections.values()):
+        s.number = i + 1
+    n = 0
+    for f in [f for b in measures for f in b["trend"] + b["hist"]] + (structure["figures"] if structure else []):
+        n += 1
+        f.number = n
+    contents = list(sections.values())
+    if res.get("warnings"):
+        contents.insert(0, Section("warnings", f"Warnings ({len(res['warnings'])})"))
+    verdicts = [{"word": "holds" if v["holds"] else "FAILS", "cls": "ok" if v["holds"] else "bad",
+                 "claim": v["claim"], "detail": v["detail"]} for v in res["verdicts"]]
+    n_fail = sum(not v["holds"] for v in res["verdicts"])
+    files = columns_table({f"{la} (A)": {k: v for k, v in res["a"].items() if k != "scene_text"},
+                           f"{lb} (B)": {k: v for k, v in res["b"].items() if k != "scene_text"}},
+                          context="comparison", corner="", caption="Results files", id="files-table",
+                          order=("label", "engine", "engine_version", "replicas", "taps", "path"))
+    settings = kv_table({k: res[k] for k in ("n_particles", "amplitudes", "tail_taps", "taps_compared",
+                                             "paired", "paired_replicas", "alpha")},
+                        context="comparison", caption="What is compared", id="settings-table")
+    spearman = Table(["measure", label("rho"), label("p")],
+                     [[Cell(label(m, "measure"), "key"), Cell(format_value(sp["rho"]), "num"),
+                       Cell(format_value(sp["p"], digits=2), "num")]
+                      for m, sp in res["spearman"].items() if sp],
+                     caption="Spearman rank correlation of the ⟨φ⟩(A) trends", id="spearman-table")
+    notes = []
+    if not any(res["spearman"].values()):
+        notes.append("Fewer than three amplitudes: no verdict on the ⟨φ⟩(A) trend (Spearman).")
+    if not res["paired"]:
+        notes.append("Fewer than two replica seeds in both files: no paired comparison of the same beds.")
+    scene = scene_view({f"{la} (A)": res["a"].get("scene_text"), f"{lb} (B)": res["b"].get("scene_text")})
+    return dict(
+        title=f"{la} vs {lb}: N = {res['n_particles']}",
+        subtitle=(f"A: {Path(res['a']['path']).name} ({res['a']['engine']} {res['a']['engine_version']}) · "
+                  f"B: {Path(res['b']['path']).name} ({res['b']['engine']} {res['b']['engine_version']}) · "
+                  f"{len(res['amplitudes'])} amplitudes · {n_fail} of {len(verdicts)} verdicts fail"),
+        warnings=res.get("warnings", []), notes=notes, contents=contents, sec=sections, verdicts=verdicts,
+        files=files, settings=settings, spearman=spearman if spearman.rows else None, scene=scene,
+        measures=measures, structure=structure, prose={k: v.format(sigma=SIGMA, la=la, lb=lb) for k, v in PROSE.items()},
+        footer=f"tapsuite engine comparison · {la} vs {lb} · the numbers in full precision are in "
+               "comparison.json beside this file")
 
 
 def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.01,
                      snapshots="auto") -> dict:
-    """Compare results files ``a`` and ``b``; write comparison.{json,md,html} and figures."""
+    """Compare results files ``a`` and ``b``; write comparison.{json,md,html} and figures.
+
+    comparison.html is self-contained (figures embedded); comparison.md links the PNGs
+    beside it. Both are rendered by :mod:`analysis.render` from ``validation/templates``."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from analysis.render import render
+
     cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots).run()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -337,14 +504,12 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
             name = f"{kind}_{m}.png"
             fig.savefig(out / name, dpi=100)
             figs[f"{kind}_{m}"] = name
-            import matplotlib.pyplot as plt
             plt.close(fig)
     for amp in cmp._structure_data:
         fig = cmp.plot_structure(amp)
         name = f"structure_A{amp!r}.png"
         fig.savefig(out / name, dpi=100)
         figs[f"structure_A{amp!r}"] = name
-        import matplotlib.pyplot as plt
         plt.close(fig)
     res = dict(cmp.results, figures=figs)
 
@@ -358,32 +523,9 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
         return o
 
     (out / "comparison.json").write_text(json.dumps(clean(res), indent=2) + "\n")
-    la, lb = res["a"]["label"], res["b"]["label"]
-    title = f"{la} vs {lb}: N = {res['n_particles']}"
-    md = [f"# {title}", "",
-          f"- A: `{res['a']['path']}` ({res['a']['engine']} {res['a']['engine_version']}, "
-          f"{res['a']['replicas']} replicas)",
-          f"- B: `{res['b']['path']}` ({res['b']['engine']} {res['b']['engine_version']}, "
-          f"{res['b']['replicas']} replicas)",
-          f"- taps averaged: {res['taps_compared'][0]}..{res['taps_compared'][1]}; "
-          f"paired beds: {'yes' if res['paired'] else 'no'}", "", "## Verdicts", ""]
-    md += [f"- **{'holds' if v['holds'] else 'FAILS'}**: {v['claim']} -- {v['detail']}"
-           for v in res["verdicts"]]
-    md += ["", "## Per amplitude", "", "| " + " | ".join(_COLS) + " |",
-           "|" + "---|" * len(_COLS)]
-    md += ["| " + " | ".join(_fmt(r[c]) for c in _COLS) + " |" for r in res["rows"]]
-    md += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in figs.items()]
-    (out / "comparison.md").write_text("\n".join(md) + "\n")
-    e = html.escape
-    h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{e(title)}</title>",
-         "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td,th{padding:2px 6px;"
-         "border-bottom:1px solid #ddd;font-size:90%}.ok{color:#070}.bad{color:#a00}</style>",
-         f"</head><body><h1>{e(title)}</h1><h2>Verdicts</h2><ul>"]
-    h += [f"<li class='{'ok' if v['holds'] else 'bad'}'><b>{'holds' if v['holds'] else 'FAILS'}</b>: "
-          f"{e(v['claim'])} &mdash; {e(v['detail'])}</li>" for v in res["verdicts"]]
-    h += ["</ul><h2>Per amplitude</h2><table><tr>" + "".join(f"<th>{c}</th>" for c in _COLS) + "</tr>"]
-    h += ["<tr>" + "".join(f"<td>{e(_fmt(r[c]))}</td>" for c in _COLS) + "</tr>" for r in res["rows"]]
-    h += ["</table><h2>Figures</h2>"] + [f"<p><img src='{e(v)}' alt='{e(k)}'></p>" for k, v in figs.items()]
-    h += ["</body></html>"]
-    (out / "comparison.html").write_text("\n".join(h) + "\n")
+    view = comparison_view(res, {k: out / v for k, v in figs.items()})
+    (out / "comparison.md").write_text(render("comparison.md.j2", template_dirs=(TEMPLATES,), **view),
+                                       encoding="utf-8")
+    (out / "comparison.html").write_text(render("comparison.html.j2", template_dirs=(TEMPLATES,), **view),
+                                         encoding="utf-8")
     return res
