@@ -284,8 +284,9 @@ def _cell(key, value, err=None) -> Cell:
     text = _value_text(key, value, err)
     if key in VERDICT_KEYS:
         return Cell(text, verdict_class(text) or "text")
-    if _is_number(value) or value is None:
-        return Cell(text, "num")
+    numbers = isinstance(value, (list, tuple)) and value and all(_is_number(v) for v in value)
+    if _is_number(value) or value is None or isinstance(value, (bool, np.bool_)) or numbers:
+        return Cell(text, "num")  # right-aligned, one line
     return Cell(text, "text")
 
 
@@ -455,7 +456,7 @@ def scene_view(texts: dict) -> dict:
 
     glances = {h: (_glance(p) if p else {}) for h, p in parsed.items()}
     gkeys = list(dict.fromkeys(k for g in glances.values() for k in g))
-    glance = table(glances, "", gkeys, "glance")
+    glance = table(glances, "The scene at a glance", gkeys, "glance")
     tables = []
     top = {h: {k: v for k, v in (p or {}).items() if not isinstance(v, dict)} for h, p in parsed.items()}
     keys = list(dict.fromkeys(k for t in top.values() for k in t))
