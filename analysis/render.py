@@ -345,9 +345,9 @@ def columns_table(records: dict, *, context: str | None = None, skip=(), caption
                   labels=None) -> Table:
     """Rows = quantities, columns = records ({heading: dict}), e.g. one column per amplitude.
 
-    Every key any record has is a row (``order`` first, then as they first appear); a string
-    longer than ``long_text`` in any record leaves the table and is stated below it, once
-    when every record says the same."""
+    Every key any record has is a row (``order`` first, then as they first appear); a value
+    whose text is longer than ``long_text`` in any record (a criterion, a long list) leaves
+    the table and is stated below it, once when every record says the same."""
     heads = list(records)
     flat = {h: {lab: (k, v, e) for k, lab, v, e in _flatten(r, context, skip=skip, labels=labels)}
             for h, r in records.items()}
@@ -362,9 +362,9 @@ def columns_table(records: dict, *, context: str | None = None, skip=(), caption
     for lab in labels_in_order:
         vals = {h: flat[h].get(lab) for h in heads}
         texts = {h: _value_text(v[0], v[1], v[2]) for h, v in vals.items() if v is not None}
-        if any(isinstance(v[1], str) and len(v[1]) > long_text for v in vals.values() if v is not None):
+        if any(len(t) > long_text for t in texts.values()):  # a paragraph, or a long list of numbers
             distinct = list(dict.fromkeys(texts.values()))
-            if len(distinct) == 1:
+            if len(distinct) == 1 and len(texts) == len(heads):  # every record says the same
                 notes.append((_cap(lab), distinct[0]))
             else:
                 notes += [(f"{_cap(lab)} ({h})", t) for h, t in texts.items()]

@@ -235,14 +235,15 @@ def _overview(summary) -> Table:
                Cell(format_value(c["mean_phi"], c["mean_phi_se"]), "num") if c["mean_phi"] is not None
                else Cell("n/a (N unknown)", "text")]
         if e:
+            gap_err = error_key("ergodicity_gap", e)  # when the analysis gives the gap an error
             row += [Cell(e["verdict"], verdict_class(e["verdict"]) or "text"),
-                    Cell(format_value(e["ergodicity_gap"], e.get(error_key("ergodicity_gap", e) or "", None)), "num")]
+                    Cell(format_value(e["ergodicity_gap"], e[gap_err] if gap_err else None), "num")]
         else:
             row += [Cell("no trajectory", "text"), Cell("—", "num")]
         if settling:
             st = settling.get(_key(a))
             row.append(Cell(f"{st['unsettled']} of {st['measured']}" if st else "—",
-                            "bad" if st and st["unsettled"] else "num"))
+                            "num bad" if st and st["unsettled"] else "num"))
         rows.append(row)
     return Table(cols, rows, caption="Per amplitude")
 
@@ -266,7 +267,7 @@ def _edwards_overview(summary) -> Table | None:
                   label("f_p_value")], rows, caption="Edwards' test per pair of amplitudes")
 
 
-def _view(summary, figs: dict, title: str, data_view=None) -> dict:
+def _view(summary, figs: dict, title: str) -> dict:
     """Everything the report templates show, built once for the HTML and the Markdown."""
     amps = summary["amplitudes"]
     settings = summary["settings"]
@@ -291,7 +292,7 @@ def _view(summary, figs: dict, title: str, data_view=None) -> dict:
     settling = summary.get("settling") or {}
     settle = (Table(["A", label("measured"), label("unsettled")],
                     [[Cell(format_value(float(k)), "key"), Cell(format_value(c["measured"]), "num"),
-                      Cell(format_value(c["unsettled"]), "bad" if c["unsettled"] else "num")]
+                      Cell(format_value(c["unsettled"]), "num bad" if c["unsettled"] else "num")]
                      for k, c in settling.items()], caption="Settling of the stored measurements")
               if settling else None)
     figures = {name: figure(figs[name]["png"], FIGURES[name], name) for name in FIGURES if name in figs}
@@ -307,6 +308,7 @@ def _view(summary, figs: dict, title: str, data_view=None) -> dict:
     }
     for i, s in enumerate(sections.values()):
         s.number = i + 1
+
     def figs_of(*names):
         return [Section(n, f"Figure {numbers[n]}: {FIGURE_TITLES[n]}") for n in names if n in figures]
 

@@ -118,13 +118,16 @@ def test_error_keys_pair_with_their_values():
 
 def test_columns_table_keeps_every_key_and_states_long_texts_once():
     crit = "a criterion that is long enough to leave the table and be stated below it, once " * 2
-    t = columns_table({"A = 1": {"verdict": "ergodic", "gap": 0.1, "criterion": crit, "new_field": 1},
+    ladder = list(np.linspace(0.01, 0.5, 30))
+    t = columns_table({"A = 1": {"verdict": "ergodic", "gap": 0.1, "criterion": crit, "new_field": 1,
+                                 "power_ladder": ladder},
                        "A = 2": {"verdict": "nonergodic", "gap": 0.2, "criterion": crit}})
     assert t.columns == ["quantity", "A = 1", "A = 2"]
     assert [r[0].text for r in t.rows] == ["Verdict", "Gap", "New field"]
     assert t.rows[0][1].cls == "ok" and t.rows[0][2].cls == "bad"
     assert t.rows[2][2].text == "—"   # a key one record lacks
-    assert t.notes == [("Criterion", crit)]
+    assert t.notes[0] == ("Criterion", crit)                     # stated once for both
+    assert t.notes[1][0] == "Power ladder (A = 1)" and t.notes[1][1].startswith("0.01, 0.02")
 
 
 def test_scene_view_shows_the_scene_and_marks_differences():

@@ -153,7 +153,9 @@ def test_report_has_contents_scene_and_rounded_numbers(report):
     for sid in ("overview", "scene", "convergence", "ergodicity", "edwards", "fig1_histograms",
                 "convergence-results"):
         assert f"href=\"#{sid}\"" in nav, sid
-    assert "**Contents**" in md and "[Ergodicity](#ergodicity)" in md and "<a id=\"ergodicity\"></a>" in md
+    for sid, text in re.findall(r'<li><a href="#([^"]+)">(\d+\. [^<]+)</a>', nav):  # numbered as headed
+        assert re.search(f'<h2 id="{sid}">{re.escape(text)}</h2>', html), (sid, text)
+    assert "**Contents**" in md and "[4. Ergodicity](#ergodicity)" in md and "<a id=\"ergodicity\"></a>" in md
     # the scene: the law and its parameters, the interval cap, the settling rule, N, replicas x taps, seed
     for text in ("power (e0 = 0.5, u0 = 1, p = 2)", "Tap interval cap", "converged (checked every 5",
                  "600 × 70", "2012", "6, 7.5, 8", "1500 taps at A = 6, 8"):
@@ -262,4 +264,4 @@ def test_warnings_lead_the_report_and_skip_reasons_are_stated_once(tmp_path):
     assert html.index(escape(reason, quote=False)) > html.index('id="edwards"')
     assert not any(reason in n for n in s["notes"])
     # the settling counts in a table of their own, the unsettled one marked
-    assert "Settling of the stored measurements" in html and '<td class="bad">12</td>' in html
+    assert "Settling of the stored measurements" in html and '<td class="num bad">12</td>' in html

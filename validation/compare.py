@@ -393,7 +393,7 @@ def comparison_view(res: dict, figs: dict) -> dict:
     """Everything comparison.html / comparison.md show (``res``: the results with "figures";
     ``figs``: {name: PNG path})."""
     from analysis.render import (Cell, Section, Table, columns_table, figure, format_value, kv_table,
-                                 label, scene_view, verdict_class)
+                                 label, scene_view)
 
     la, lb = res["a"]["label"], res["b"]["label"]
     heads = _headings(la, lb)
