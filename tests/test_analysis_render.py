@@ -155,3 +155,32 @@ def test_render_escapes_html_and_not_markdown(tmp_path):
     md = render("t.md.j2", template_dirs=(tmp_path,), t=t)
     assert "a &lt; b" in html and "a < b" not in html
     assert re.search(r"\| a < b \| x \\\| y \|", md)
+
+
+def test_templates_ship_in_the_wheel():
+    """scikit-build-core's wheel.packages copies every file of a package folder: the templates
+    live inside the shipped packages, and nothing excludes them (an installed wheel was
+    checked to render both reports from its own copies)."""
+    from pathlib import Path
+
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    from analysis.render import TEMPLATES
+    from validation.compare import TEMPLATES as VALIDATION_TEMPLATES
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = tomllib.loads((root / "pyproject.toml").read_text())
+    skb = cfg["tool"]["scikit-build"]
+    assert {"analysis", "validation"} <= set(skb["wheel.packages"] if "wheel.packages" in skb
+                                            else skb["wheel"]["packages"])
+    assert any(d.replace(" ", "").lower().startswith("jinja2>=3.1") for d in cfg["project"]["dependencies"])
+    excluded = list(skb.get("wheel", {}).get("exclude", [])) + list(skb.get("wheel.exclude", []))
+    assert not any("templates" in e or "j2" in e or "css" in e for e in excluded)
+    for folder, names in ((TEMPLATES, ("_base.html.j2", "_macros.html.j2", "_macros.md.j2", "_style.css",
+                                       "report.html.j2", "report.md.j2")),
+                          (VALIDATION_TEMPLATES, ("comparison.html.j2", "comparison.md.j2"))):
+        assert folder.parent.name in ("analysis", "validation") and folder.parent.joinpath("__init__.py").is_file()
+        for n in names:
+            assert (folder / n).is_file(), n
