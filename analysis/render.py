@@ -277,7 +277,7 @@ class Table:
         return out
 
 
-VERDICT_KEYS = ("verdict", "holds", "converged")
+VERDICT_KEYS = ("verdict", "holds")  # coloured; other booleans are plain yes / no
 
 
 def _cell(key, value, err=None) -> Cell:
