@@ -72,7 +72,9 @@ def find_liggghts() -> str:
 
 def liggghts_version() -> str:
     """E.g. 'LIGGGHTS-PUBLIC 3.8.0', from the binary's banner."""
-    out = subprocess.run([find_liggghts(), "-h"], capture_output=True, text=True, timeout=60).stdout
+    # -log none and a scratch cwd: LIGGGHTS writes log.liggghts into the working folder otherwise
+    out = subprocess.run([find_liggghts(), "-log", "none", "-h"], capture_output=True, text=True, timeout=60,
+                         cwd=tempfile.gettempdir()).stdout
     m = re.search(r"Version\s+([^,)]+)", out)
     return m.group(1).strip() if m else "unknown"
 
