@@ -289,8 +289,11 @@ seed = 1
     assert main(["analyze", str(tmp_path / "n.h5"), "-o", str(tmp_path / "rep")]) == 0
     err = capsys.readouterr().err
     assert "WARNING: A=2: 27 of 27 measurements reached the interval cap" in err
-    assert "class='warning'" in (tmp_path / "rep" / "report.html").read_text()
-    assert "**WARNING:**" in (tmp_path / "rep" / "report.md").read_text()
+    html = (tmp_path / "rep" / "report.html").read_text(encoding="utf-8")
+    md = (tmp_path / "rep" / "report.md").read_text(encoding="utf-8")
+    assert 'class="alert warnings" role="alert"' in html and "A=2: 27 of 27 measurements" in html
+    assert html.index("27 of 27") < html.index('<nav class="contents"')  # at the top
+    assert "> **Warnings**" in md and md.index("27 of 27") < md.index("**Contents**")
 
 
 def test_the_settling_study_records_resumes_and_refuses_another_scene(tmp_path):
