@@ -1,104 +1,59 @@
-"""The ``tapsuite`` command line: the composition root (DESIGN.md).
+"""The ``tapsuite`` command line: the composition root (docs/architecture.md).
 
 ::
 
     tapsuite run {edmd|lammps} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --partitions W] [--resume | --force]
-                                      [--replicas R] [--taps T] [--amplitudes A1,A2,...] [--quiet]
-    tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
-    tapsuite demo [-o DIR] [--workers N] [--force] [--quiet]
-    tapsuite analyze RESULTS.h5 -o DIR
-    tapsuite compare A.h5 B.h5 -o DIR   # engine-vs-engine report (validation.compare)
-    tapsuite sweep SCENE -o DIR         # speed/accuracy sweep (validation.sweep)
-    tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K]   # settling study
+                                      [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
+    tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T] [-q]
+    tapsuite demo [-o DIR] [--workers N] [--force] [-q]
+    tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
+    tapsuite compare A.h5 B.h5 -o DIR [--force] [-q]   # engine-vs-engine report (validation.compare)
+    tapsuite sweep SCENE -o DIR [--force] [-q]         # speed/accuracy sweep (validation.sweep)
+    tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
     tapsuite verify RESULTS.h5      # integrity (checksums) and completeness of a results file
 
-Exit status: 0 done, 2 bad input (scene, overrides, output that exists, resume
-against another scene, a corrupt input file), 1 a failure while running
-(including a disk that is full or unwritable, and an output that another
-process is writing), 130 interrupted (Ctrl-C or SIGTERM; everything finished is
-on disk and the message says how to resume). ``verify``: 0 intact and complete,
-1 corrupt or incomplete, 2 no such file.
+Exit status: 0 done, 2 bad input (a missing or malformed scene, a bad scene key or option
+value, an output that exists, resume against another scene, a corrupt input file, an
+unusable output location), 1 a failure while running (including a disk that is full or
+unwritable, and an output that another process is writing), 130 interrupted (Ctrl-C or
+SIGTERM; everything finished is on disk and the message says how to resume). ``verify``:
+0 intact and complete, 1 corrupt or incomplete, 2 no such file.
+
+Every command that writes has ``--force`` (replace an existing output, only once the new
+one is complete: tapsuite.folders for folders, analysis.store for results files) and
+``-q`` (no progress bar or start lines: only the final line, warnings and errors).
 """
 
 from __future__ import annotations
 
 import argparse
-import errno
+import math
 import os
 import shlex
 import sys
 from pathlib import Path
 from typing import Sequence
 
+from tapsuite.folders import INPUT_ERRNOS as _INPUT_ERRNOS
+from tapsuite.folders import OutputLocationError, StagedFolder
+from tapsuite.folders import os_error_message as _os_error_message
+
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
-
-#: OS errors that say the user's path is unusable (bad input, exit 2); any other OS error
-#: (disk full, I/O error) is a failure while running (exit 1).
-_INPUT_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EISDIR, errno.EEXIST,
-                 errno.ENAMETOOLONG, errno.ENOENT, errno.ELOOP}
-
-
-class OutputLocationError(ValueError):
-    """An output folder that cannot be used (exists as a file, read-only, ...): exit 2."""
-
-
-def _os_error_message(exc: OSError) -> str:
-    where = exc.filename if exc.filename is not None else "a file"
-    cause = exc.strerror or str(exc)
-    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-        hint = "choose a writable location, or fix its permissions"
-    elif exc.errno == errno.ENOSPC or exc.errno == errno.EDQUOT:
-        hint = "free some space or write elsewhere"
-    elif exc.errno in (errno.ENOTDIR, errno.EEXIST):
-        hint = "a path component is an existing file: choose another name"
-    else:
-        hint = "check the path and the disk"
-    return f"cannot write {where}: {cause}; {hint}"
-
-
-def _output_folder(path: str, flag: str = "-o") -> list[Path]:
-    """Create and probe the report/comparison folder of ``flag`` before any analysis runs (a
-    named error, exit 2, instead of a traceback at the end). Returns the folders it created,
-    deepest first, so a failure afterwards can remove them again (:func:`_drop_empty`)."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise OutputLocationError(f"{flag} {out}: exists and is not a directory; {flag} names the "
-                                  "folder the report is written into (created if missing): choose "
-                                  "another name or remove the file")
-    created = [p for p in (out, *out.parents) if not p.exists()]
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".tapsuite-write-test-{os.getpid()}"
-        try:
-            probe.write_bytes(b"")
-        except OSError as exc:
-            exc.filename = str(out)
-            raise
-        probe.unlink()
-    except OSError as exc:
-        _drop_empty(created)
-        msg = f"{flag} {out}: " + _os_error_message(exc)
-        if exc.errno in _INPUT_ERRNOS:
-            raise OutputLocationError(msg) from None
-        raise RuntimeError(msg) from None
-    return created
 
 
 def _output_file(path: str, flag: str = "-o") -> None:
     """A results file's folder must be writable: a named error (exit 2) before any work."""
     parent = Path(path).absolute().parent
+    for p in (parent, *parent.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise OutputLocationError(f"{flag} {path}: {p} is an existing file, not a folder: "
+                                          "choose another name")
+            break
     if parent.is_dir() and not os.access(parent, os.W_OK):
         raise OutputLocationError(f"{flag} {path}: cannot write into {parent} (read-only or no permission): "
                                   "choose a writable location")
-
-
-def _drop_empty(folders: list[Path]) -> None:
-    for p in folders:  # deepest first
-        try:
-            p.rmdir()
-        except OSError:
-            return
 
 
 def _numbers(flag: str):
@@ -116,6 +71,54 @@ def _numbers(flag: str):
 
 _amplitude_list = _numbers("--amplitudes")
 
+QUIET_HELP = "quiet: no progress bar or start lines; the final line, warnings and errors still print"
+
+#: c(alpha) determinations the whole analysis accepts (analysis.ks; "exact" is scalar-only, so
+#: the ergodicity test's array of lags cannot use it)
+C_METHODS = ("paper", "asymptotic", "kolmogorov")
+#: numpy's histogram_bin_edges rules
+BIN_RULES = ("fd", "auto", "doane", "scott", "stone", "rice", "sturges", "sqrt")
+
+
+def _bins(text: str):
+    """--bins: a positive bin count or one of numpy's rules."""
+    t = text.strip()
+    if t in BIN_RULES:
+        return t
+    try:
+        n = int(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--bins must be a positive number of bins or one of "
+                                         f"{', '.join(BIN_RULES)}, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--bins must be >= 1 bins, got {n}")
+    return n
+
+
+def _pairs(text: str):
+    """--edwards-pairs: 'neighbours' (None: the report's default), 'all', or A1:A2,A3:A4,..."""
+    t = text.strip()
+    if t in ("neighbours", "neighbors"):
+        return None
+    if t == "all":
+        return "all"
+    out = []
+    for item in t.split(","):
+        parts = item.split(":")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            a1, a2 = (float(x) for x in parts)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--edwards-pairs must be A1:A2,A3:A4,... (or 'neighbours' or 'all'), got {text!r} "
+                f"(bad pair {item!r})") from None
+        if not (math.isfinite(a1) and math.isfinite(a2)) or a1 == a2:
+            raise argparse.ArgumentTypeError(f"--edwards-pairs: a pair needs two different finite "
+                                             f"amplitudes, got {item!r}")
+        out.append((a1, a2))
+    return out
+
 
 def _parser() -> argparse.ArgumentParser:
     from tapsuite import __version__
@@ -124,6 +127,12 @@ def _parser() -> argparse.ArgumentParser:
                                 "(Paillusson & Frenkel, 'Probing ergodicity in granular matter').")
     p.add_argument("--version", action="version", version=f"tapsuite {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def folder_flags(q, what):
+        q.add_argument("--force", action="store_true",
+                       help=f"replace an existing, non-empty folder; the old {what} stays as it is until the "
+                            "new one is complete")
+        q.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     def common(q, *, ensemble_overrides=True):
         q.add_argument("engine", choices=("edmd", "lammps"), help="simulation engine")
@@ -136,7 +145,7 @@ def _parser() -> argparse.ArgumentParser:
             q.add_argument("--replicas", type=int, help="override [ensemble] replicas")
             q.add_argument("--taps", type=int, help="override [tapping] taps")
             q.add_argument("--amplitudes", type=_amplitude_list, help="override [tapping] amplitudes: A1,A2,...")
-        q.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
+        q.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     r = sub.add_parser("run", help="run an ensemble: every replica at every amplitude")
     common(r)
@@ -160,14 +169,17 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--scene", default=None, help="scene to run instead of scenes/demo.toml")
     d.add_argument("--force", action="store_true", help="start again instead of resuming a previous demo")
     d.add_argument("--no-lammps", action="store_true", help="skip the LAMMPS cross-check leg")
-    d.add_argument("-q", "--quiet", action="store_true")
+    d.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     a = sub.add_parser("analyze", help="write the analysis report of a results file or external data")
     a.add_argument("results", help="the HDF5 results store, or external data: CSV (amplitude, replica, "
                                    "tap, volume) or NPZ (docs/analysis.md)")
-    a.add_argument("-o", "--output", required=True, help="report folder")
+    a.add_argument("-o", "--output", required=True, help="report folder (refused if it exists and is not "
+                                                         "empty, unless --force)")
+    folder_flags(a, "report")
     a.add_argument("--measure", choices=("volume", "bulk_volume"), default="volume",
-                   help="the paper's V = A (max z + 1/2), or the bulk measure A 2<z> (HDF5 only)")
+                   help="the paper's V = Lx Ly (max z + 1/2), Lx Ly the floor area, or the bulk measure "
+                        "Lx Ly 2<z> (HDF5 only)")
     a.add_argument("--trajectory-csv", default=None,
                    help="long trajectories for the ergodicity test (CSV: amplitude, tap, volume)")
     a.add_argument("--n-particles", type=int, default=None,
@@ -175,18 +187,35 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--burn-in", type=int, default=None,
                    help="trajectory taps to skip (default: the stored scene's, else I(A) + 1)")
     a.add_argument("-K", type=int, default=25, help="largest tap lag k of the convergence test")
-    a.add_argument("--alpha", type=float, default=0.01, help="KS significance level")
+    a.add_argument("--alpha", type=float, default=0.01, help="KS significance level (default 0.01)")
+    a.add_argument("--c-method", choices=C_METHODS, default="paper",
+                   help="c(alpha) of eps* = c(alpha) sqrt((n1+n2)/(n1 n2)): paper (the tabulated 1.63 at "
+                        "alpha = 0.01; tabulated alphas only), asymptotic, kolmogorov (analysis.ks; "
+                        "default paper)")
+    a.add_argument("--bins", type=_bins, default="fd",
+                   help="Edwards test histogram bins: a count, or a numpy rule (" + ", ".join(BIN_RULES)
+                        + "; default fd, at most 400 bins)")
+    a.add_argument("--min-count", type=int, default=20,
+                   help="Edwards test: a bin enters the fit when both histograms have at least this many "
+                        "counts in it (default 20)")
+    a.add_argument("--edwards-pairs", type=_pairs, default=None, metavar="PAIRS",
+                   help="amplitude pairs of the Edwards test: A1:A2,A3:A4,... or 'neighbours' "
+                        "(default: neighbouring amplitudes) or 'all'")
 
     c = sub.add_parser("compare", help="compare two results files (e.g. edmd vs lammps), validation.compare")
     c.add_argument("a", help="results file A (HDF5)")
     c.add_argument("b", help="results file B (HDF5)")
-    c.add_argument("-o", "--output", required=True, help="comparison folder")
+    c.add_argument("-o", "--output", required=True, help="comparison folder (refused if it exists and is "
+                                                         "not empty, unless --force)")
+    folder_flags(c, "comparison")
     c.add_argument("--tail", type=int, default=None, help="compare the last TAIL taps (default: the module's)")
     c.add_argument("--alpha", type=float, default=0.01, help="KS significance level")
 
     w = sub.add_parser("sweep", help="speed/accuracy sweep of both engines on a (small) scene, validation.sweep")
     w.add_argument("scene", help="scene file (TOML); use a small ensemble")
-    w.add_argument("-o", "--output", required=True, help="sweep folder")
+    w.add_argument("-o", "--output", required=True, help="sweep folder (refused if it exists and is not "
+                                                         "empty, unless --force)")
+    folder_flags(w, "sweep")
     w.add_argument("--replicas", type=int)
     w.add_argument("--taps", type=int)
     w.add_argument("--amplitudes", type=_amplitude_list)
@@ -211,7 +240,10 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--warmup", type=int, default=2, help="taps under the rule before the measured one (default 2)")
     st.add_argument("--factors", type=_numbers("--factors"), default=[2.0, 5.0],
                     help="plain waits as multiples of the rule's time (default 2,5)")
-    st.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
+    st.add_argument("--force", action="store_true",
+                    help="start the study again (default: continue the study in the folder); the old "
+                         "folder is replaced only when the new study is complete")
+    st.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
     v = sub.add_parser("verify", help="check a results file's checksums and completeness "
                                       "(exit 0 intact and complete, 1 corrupt or incomplete)")
     v.add_argument("results", help="the HDF5 results store")
@@ -277,6 +309,10 @@ def _cmd_run(args, argv) -> int:
     log = _log(args.quiet)
     if args.workers is not None and args.workers < 0:
         raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    if args.partitions is not None and args.partitions < 1:
+        raise ValueError(f"--partitions must be >= 1 LAMMPS worlds, got {args.partitions}")
+    if args.connect_timeout is not None and not args.connect_timeout > 0:
+        raise ValueError(f"--connect-timeout must be > 0 seconds, got {args.connect_timeout}")
     if args.engine == "lammps":
         try:
             from validation.lammps_ensemble import run_lammps_ensemble
@@ -321,6 +357,11 @@ def _cmd_trajectory(args, argv) -> int:
         raise ValueError(f"the long trajectory runs on the edmd engine only, not {args.engine!r}: "
                          "use `tapsuite trajectory edmd ...`")
     if scene.trajectory is not None:
+        amps = scene.trajectory_amplitudes()
+        if float(args.amplitude) not in amps:  # before the estimate: nothing would run
+            raise ValueError(f"--amplitude {args.amplitude:g}: {scene.source} has no trajectory at this "
+                             f"amplitude (its [trajectory] amplitudes: {', '.join(f'{a:g}' for a in amps)}); "
+                             "choose one of them, or add it to [trajectory] amplitudes")
         _announce_estimate(scene, args, log, layout="trajectory", engine="edmd")
     summary = run_trajectory(scene, args.output, args.amplitude, resume=args.resume, force=args.force,
                              quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
@@ -333,14 +374,36 @@ def _cmd_trajectory(args, argv) -> int:
 def _cmd_demo(args, argv) -> int:
     from tapsuite.demo import run_demo
 
+    if args.workers is not None and args.workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    out = Path(args.output)
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise OutputLocationError(f"-o {out}: {p} is an existing file, not a folder; -o names the "
+                                          "demo's output folder: choose another name")
+            break
     run_demo(args.output, workers=args.workers, scene_path=args.scene, force=args.force, quiet=args.quiet,
              lammps=not args.no_lammps)
     return EXIT_OK
 
 
+def _check_alpha(alpha: float, c_method: str = "paper") -> None:
+    if not 0 < alpha < 1:
+        raise ValueError(f"--alpha must lie in (0, 1), got {alpha:g}")
+    if c_method == "paper":
+        from analysis.ks import SMIRNOV_TABLE
+
+        if not any(math.isclose(alpha, a, rel_tol=1e-9) for a in SMIRNOV_TABLE):
+            raise ValueError(f"--alpha {alpha:g} is not in the paper's table of c(alpha) (alpha = "
+                             f"{', '.join(f'{a:g}' for a in sorted(SMIRNOV_TABLE))}); choose one of those, or "
+                             "pass --c-method asymptotic or --c-method kolmogorov")
+
+
 def _cmd_analyze(args, argv) -> int:
     try:
-        from analysis.report import write_report  # noqa: F401 - fail early if unavailable
+        from analysis.io import load_volumes
+        from analysis.report import write_report
     except ImportError as exc:
         raise RuntimeError(f"analysis.report is not available in this build ({exc})") from None
     if args.n_particles is not None and args.n_particles < 1:
@@ -349,28 +412,41 @@ def _cmd_analyze(args, argv) -> int:
         raise ValueError(f"--burn-in must be >= 0 taps, got {args.burn_in}")
     if args.K < 1:
         raise ValueError(f"-K must be >= 1, got {args.K}")
-    if not 0 < args.alpha < 1:
-        raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha}")
-    created = _output_folder(args.output)
-    try:
-        return _analyze(args)
-    except BaseException:
-        _drop_empty(created)  # bad input found while analysing: leave no empty report folder
-        raise
-
-
-def _analyze(args) -> int:
-    from analysis.report import write_report
-
-    # without --burn-in the loader supplies the stored scene's [trajectory] burn_in (or the
-    # NPZ's trajectory_burn_in), so a partial trajectory shorter than it is skipped with a
-    # note; only an explicit --burn-in beyond the data is an error
-    summary = write_report(args.results, args.output, burn_in=args.burn_in, measure=args.measure, K=args.K,
-                           alpha=args.alpha, n_particles=args.n_particles, trajectory_csv=args.trajectory_csv)
+    _check_alpha(args.alpha, args.c_method)
+    if args.min_count < 1:
+        raise ValueError(f"--min-count must be >= 1 counts per bin, got {args.min_count}")
+    log = _log(args.quiet)
+    with StagedFolder(args.output, force=args.force, what="the report") as work:
+        log(f"tapsuite: analysing {args.results} into {args.output}")
+        # without --burn-in the loader supplies the stored scene's [trajectory] burn_in (or the
+        # NPZ's trajectory_burn_in), so a partial trajectory shorter than it is skipped with a
+        # note; only an explicit --burn-in beyond the data is an error
+        data = load_volumes(args.results, measure=args.measure, trajectory_csv=args.trajectory_csv,
+                            n_particles=args.n_particles)
+        pairs = _edwards_pairs(args.edwards_pairs, data.amplitudes)
+        summary = write_report(data, work, burn_in=args.burn_in, K=args.K, alpha=args.alpha,
+                               c_method=args.c_method, bins=args.bins, min_count=args.min_count,
+                               edwards_pairs=pairs)
     for w in summary.get("warnings", ()):
         print(f"tapsuite: WARNING: {w}", file=sys.stderr)
-    print(f"tapsuite: report written to {args.output}/report.html")
+    _final(f"tapsuite: report written to {Path(args.output) / 'report.html'}")
     return EXIT_OK
+
+
+def _edwards_pairs(pairs, amplitudes):
+    """--edwards-pairs against the data's amplitudes: None (neighbours), every pair, or the
+    given pairs, each amplitude one the data has (bad input naming the option otherwise)."""
+    amps = sorted(float(a) for a in amplitudes)
+    if pairs is None:
+        return None
+    if pairs == "all":
+        return [(a1, a2) for i, a1 in enumerate(amps) for a2 in amps[i + 1:]]
+    for a1, a2 in pairs:
+        for a in (a1, a2):
+            if a not in amps:
+                raise ValueError(f"--edwards-pairs {a1:g}:{a2:g}: the data have no ensemble at amplitude "
+                                 f"{a:g} (amplitudes: {', '.join(f'{x:g}' for x in amps)})")
+    return list(pairs)
 
 
 def _cmd_compare(args, argv) -> int:
@@ -381,15 +457,24 @@ def _cmd_compare(args, argv) -> int:
     if args.tail is not None and args.tail < 1:
         raise ValueError(f"--tail must be >= 1 taps, got {args.tail}")
     if not 0 < args.alpha < 1:
-        raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha}")
-    created = _output_folder(args.output)
-    try:
-        write_comparison(args.a, args.b, args.output, tail=args.tail, alpha=args.alpha)
-    except BaseException:
-        _drop_empty(created)
-        raise
-    print(f"tapsuite: comparison written to {args.output}/")
+        raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha:g}")
+    for flag, path in (("A", args.a), ("B", args.b)):
+        if not Path(path).is_file():
+            raise ValueError(f"results file {flag} {path} does not exist" if not Path(path).exists()
+                             else f"results file {flag} {path} is not a file")
+    log = _log(args.quiet)
+    with StagedFolder(args.output, force=args.force, what="the comparison") as work:
+        log(f"tapsuite: comparing {args.a} with {args.b} into {args.output}")
+        write_comparison(args.a, args.b, work, tail=args.tail, alpha=args.alpha)
+    _final(f"tapsuite: comparison written to {args.output}")
     return EXIT_OK
+
+
+def _positive(flag: str, values, *, upper: float | None = None) -> None:
+    for v in values or ():
+        if not (math.isfinite(v) and v > 0 and (upper is None or v <= upper)):
+            rng = f"in (0, {upper:g}]" if upper is not None else "> 0"
+            raise ValueError(f"{flag} values must be {rng}, got {v:g}")
 
 
 def _cmd_sweep(args, argv) -> int:
@@ -398,6 +483,9 @@ def _cmd_sweep(args, argv) -> int:
     except ImportError as exc:
         raise RuntimeError(f"validation.sweep is not available in this build ({exc})") from None
     grid = {}
+    _positive("--intervals", args.intervals)
+    _positive("--contact-times", args.contact_times)
+    _positive("--timestep-fractions", args.timestep_fractions, upper=1.0)
     if args.intervals:
         grid["intervals"] = args.intervals
     if args.rules:
@@ -422,10 +510,17 @@ def _cmd_sweep(args, argv) -> int:
         from edmd import Restitution
 
         for table in laws:  # fail before any point runs, naming the bad table
-            Restitution.from_mapping(table)
+            try:
+                Restitution.from_mapping(table)
+            except ValueError as exc:
+                raise ValueError(f"--laws {json.dumps(table)}: {exc}") from None
         grid["laws"] = laws
-    run_sweep(_load_scene(args), args.output, **grid)
-    print(f"tapsuite: sweep written to {args.output}/")
+    scene = _load_scene(args)
+    with StagedFolder(args.output, force=args.force, what="the sweep") as work:
+        points = run_sweep(scene, work, log=_log(args.quiet), **grid)
+    failed = sum(p.error is not None for p in points)
+    _final(f"tapsuite: sweep written to {Path(args.output) / 'sweep.md'} ({len(points)} points"
+           + (f", {failed} failed: see the table)" if failed else ")"))
     return EXIT_OK
 
 
@@ -441,18 +536,39 @@ def _cmd_settle(args, argv) -> int:
     if any(f <= 1 for f in args.factors):
         raise ValueError(f"--factors must all be > 1 (a plain wait longer than the rule's), got {args.factors}")
     amps = args.amplitudes or scene.tapping.amplitudes
-    bad = [a for a in amps if a < 0]
+    bad = [a for a in amps if not (math.isfinite(a) and a >= 0)]
     if bad:
-        raise ValueError(f"--amplitudes must be >= 0, got {bad[0]}")
-    run_study(scene, args.output, beds=beds, amplitudes=amps, warmup=args.warmup,
-              factors=tuple(args.factors), log=_log(args.quiet), quiet=args.quiet)
-    result = summarise(args.output, scene)
+        raise ValueError(f"--amplitudes must be >= 0, got {bad[0]:g}")
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise OutputLocationError(f"-o {out}: exists and is not a directory; -o names the study folder "
+                                  "(created if missing): choose another name or remove the file")
+    log = _log(args.quiet)
+
+    def study(folder):
+        run_study(scene, folder, beds=beds, amplitudes=amps, warmup=args.warmup,
+                  factors=tuple(args.factors), log=log, quiet=args.quiet)
+        return summarise(folder, scene)
+
+    nonempty = out.is_dir() and any(out.iterdir())
+    if args.force and nonempty:
+        # start again: the new study is built beside the old folder and replaces it only when
+        # complete (an interrupted --force study is discarded; write to a new -o to keep one)
+        with StagedFolder(out, force=True, what="the study") as work:
+            result = study(work)
+    else:
+        if nonempty and not (out / "records.jsonl").exists():
+            raise OutputLocationError(f"-o {out}: the folder exists, is not empty and holds no settling "
+                                      "study (no records.jsonl); pass --force to replace it, or choose "
+                                      "another -o")
+        result = study(out)  # a new study, or continue the one in the folder (its scene is checked)
     verdicts = [c[m]["verdict"] for e in result["amplitudes"].values() for c in e["comparisons"].values()
                 for m in c]
-    print(f"tapsuite: settling study written to {args.output}/settling.md "
-          f"({verdicts.count('passes')} pass, {verdicts.count('fails')} fail, "
-          f"{verdicts.count('cannot tell')} cannot tell)")
+    _final(f"tapsuite: settling study written to {out / 'settling.md'} "
+           f"({verdicts.count('passes')} pass, {verdicts.count('fails')} fail, "
+           f"{verdicts.count('cannot tell')} cannot tell)")
     return EXIT_OK
+
 
 def _cmd_verify(args, argv) -> int:
     import json
@@ -530,9 +646,7 @@ def _main(args, argv) -> int:
     except (EnsembleError, RuntimeError) as exc:
         print(f"tapsuite: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    except OSError as exc:
-        if args.command not in ("analyze", "compare"):
-            raise  # the runners' own OS errors (store creation, disk full) are handled there
+    except OSError as exc:  # the runners name their own (store creation, disk full); the rest here
         print(f"tapsuite: error: {_os_error_message(exc)}", file=sys.stderr)
         return EXIT_INPUT if exc.errno in _INPUT_ERRNOS else EXIT_FAILURE
 

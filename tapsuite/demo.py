@@ -47,8 +47,10 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
 
     t0 = time.perf_counter()
     out = Path(output_dir)
+    scene = Scene.load(scene_path or find_scene("demo.toml"))  # bad input before any folder exists
+    if workers is not None and workers < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
     out.mkdir(parents=True, exist_ok=True)
-    scene = Scene.load(scene_path or find_scene("demo.toml"))
     results = out / "results.h5"
     log(f"tapsuite demo: scene {scene.source} -> {out}/")
 
