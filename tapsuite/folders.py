@@ -110,6 +110,12 @@ class StagedFolder:
             raise OutputLocationError(
                 f"{self.flag} {out}: exists and is not a directory; {self.flag} names the folder "
                 f"{self.what} is written into (created if missing): choose another name or remove the file")
+        for p in out.parents:
+            if p.exists():
+                if not p.is_dir():
+                    raise OutputLocationError(f"{self.flag} {out}: {p} is an existing file, not a folder: "
+                                              "choose another name")
+                break
         self._clean_stale()
         if out.is_dir():
             try:
