@@ -60,6 +60,8 @@ __all__ = [
     "SCHEMA_VERSION",
     "PER_TAP_FIELDS",
     "DEFAULT_CHECKPOINT_FIELDS",
+    "UNITS",
+    "ATTRIBUTE_UNITS",
 ]
 
 SCHEMA_NAME = "tapsuite-results"
@@ -78,6 +80,47 @@ DEFAULT_CHECKPOINT_FIELDS: dict[str, tuple[tuple, str]] = {
     "last_collision": (("N",), "float64"),
     "time": ((), "float64"),
 }
+
+#: Units of the stored quantities, written as each dataset's ``units`` attribute (and its
+#: ``description``): the engine's units are the sphere diameter a, the sphere mass m and
+#: gravity g, so lengths are in a, times in sqrt(a/g), velocities and tap amplitudes in
+#: sqrt(g a) (a tap adds A sqrt(g a) to v_z), energies in m g a. "1" marks a count or a flag.
+UNITS: dict[str, tuple[str, str]] = {
+    "volumes": ("a^3", "V = Lx Ly (max z + 1/2): the floor area times the top sphere's top, per measurement"),
+    "bulk_volumes": ("a^3", "the bulk volume Lx Ly 2<z>, per measurement"),
+    "kinetic_energy": ("m g a", "the total kinetic energy of all spheres (not per sphere) at the measurement"),
+    "events": ("1", "events (EDMD) or timesteps (LAMMPS) in the interval before the measurement"),
+    "completed": ("1", "1: the replica's row is written and verified"),
+    "checksums": ("1", "BLAKE2b-64 checksums of the rows (docs/results-store.md)"),
+    "checkpoint_checksums": ("1", "BLAKE2b-64 checksums of the two checkpoint slots"),
+    "commit": ("1", "(valid checkpoint slot or -1, committed rows)"),
+    "seeds": ("1", "per-replica seeds"),
+    # extra per-tap fields the runners declare
+    "settle_times": ("sqrt(a/g)", "time from the tap to the measurement (the settling rule's, at most the interval)"),
+    "settled": ("1", "1: the settling rule saw the packing settle; 0: the interval cap came first"),
+    "max_overlap": ("a", "largest overlap (pair or wall) during the interval (LAMMPS soft spheres)"),
+    "tapped": ("1", "spheres that received the tap (LAMMPS)"),
+    # trajectory checkpoint fields
+    "positions": ("a", "sphere centres (x, y, z); z from the wall"),
+    "velocities": ("sqrt(g a)", "sphere velocities"),
+    "last_collision": ("sqrt(a/g)", "time of each sphere's last collision"),
+    "time": ("sqrt(a/g)", "simulation time"),
+    "box": ("a", "box (Lx, Ly, Lz); NaN = open (no z extent)"),
+    "asleep": ("1", "1: the sphere sleeps (sleeping-sphere rule)"),
+}
+#: Units of the root attributes and of each amplitude group's ``amplitude`` attribute (an
+#: attribute cannot carry attributes: they are in the root's ``units_json``).
+ATTRIBUTE_UNITS = {"box_lengths": "a", "amplitudes": "sqrt(g a)", "amplitude": "sqrt(g a)",
+                   "n_particles": "1", "replicas": "1", "taps": "1"}
+
+
+def _label(ds: h5py.Dataset, name: str) -> None:
+    """The dataset's ``units`` and ``description`` attributes (:data:`UNITS`), at creation."""
+    if name in UNITS:
+        units, text = UNITS[name]
+        ds.attrs["units"] = units
+        ds.attrs["description"] = text
+
 
 _ROW_BLOCK = 4096  # rows written per slab when preallocating large datasets
 
@@ -546,22 +589,28 @@ class ResultsStore:
                 r["amplitudes"] = np.asarray(sorted(amps), dtype=np.float64)
                 r["extra_per_tap_json"] = json.dumps(list(extras))
                 r["checkpoint_fields_json"] = json.dumps(ckpt_json)
+                r["units_json"] = json.dumps(ATTRIBUTE_UNITS, sort_keys=True)
                 _str_dataset(h5, keep, "scene_text", scene_text)
+                keep[-1].attrs["description"] = ("the scene as the runner gave it: the canonical TOML of the "
+                                                 "effective scene (file + overrides), Scene.to_toml()")
                 _str_dataset(h5, keep, "metadata_json", meta_json)
+                keep[-1].attrs["description"] = "JSON object: who wrote the file and how"
                 keep.append(h5.create_dataset("seeds", data=seeds, track_times=False))
+                _label(keep[-1], "seeds")
                 ens = _kept(keep, h5.create_group("ensemble"))
                 for a in sorted(amps):
                     g = _kept(keep, ens.create_group(amplitude_key(a)))
                     g.attrs["amplitude"] = a
                     shape = (replicas, taps + 1)
                     for name in ("volumes", "bulk_volumes", "kinetic_energy"):
-                        _prealloc(g, name, shape, np.float64, np.nan, keep=keep)
-                    _prealloc(g, "events", shape, np.int64, 0, keep=keep)
-                    _prealloc(g, "completed", (replicas,), np.bool_, False, keep=keep)
-                    _prealloc(g, "checksums", (replicas, len(PER_TAP_FIELDS) + len(extras)), np.uint64, 0, keep=keep)
+                        _label(_prealloc(g, name, shape, np.float64, np.nan, keep=keep), name)
+                    _label(_prealloc(g, "events", shape, np.int64, 0, keep=keep), "events")
+                    _label(_prealloc(g, "completed", (replicas,), np.bool_, False, keep=keep), "completed")
+                    _label(_prealloc(g, "checksums", (replicas, len(PER_TAP_FIELDS) + len(extras)), np.uint64, 0,
+                                     keep=keep), "checksums")
                     ex = _kept(keep, g.create_group("extra"))
                     for name in extras:
-                        _prealloc(ex, name, shape, np.float64, np.nan, keep=keep)
+                        _label(_prealloc(ex, name, shape, np.float64, np.nan, keep=keep), name)
                 tr = _kept(keep, h5.create_group("trajectory"))
                 for a in sorted(trajs):
                     t = trajs[a]
@@ -569,17 +618,19 @@ class ResultsStore:
                     g.attrs["amplitude"] = a
                     g.attrs["taps"] = t
                     for name in ("volumes", "bulk_volumes", "kinetic_energy"):
-                        _prealloc(g, name, (t + 1,), np.float64, np.nan, keep=keep)
-                    _prealloc(g, "events", (t + 1,), np.int64, 0, keep=keep)
-                    _prealloc(g, "checksums", (t + 1,), np.uint64, 0, keep=keep)
-                    _prealloc(g, "checkpoint_checksums", (2,), np.uint64, 0, keep=keep)
+                        _label(_prealloc(g, name, (t + 1,), np.float64, np.nan, keep=keep), name)
+                    _label(_prealloc(g, "events", (t + 1,), np.int64, 0, keep=keep), "events")
+                    _label(_prealloc(g, "checksums", (t + 1,), np.uint64, 0, keep=keep), "checksums")
+                    _label(_prealloc(g, "checkpoint_checksums", (2,), np.uint64, 0, keep=keep),
+                           "checkpoint_checksums")
                     _prealloc(g, "commit", (2,), np.int64, 0, keep=keep)
+                    _label(keep[-1], "commit")
                     keep[-1][...] = np.array([-1, 0], dtype=np.int64)  # (valid slot, rows)
                     cg = _kept(keep, g.create_group("checkpoint"))
                     for name, (shp, dt) in ckpt.items():
                         shp = tuple(n_particles if s == "N" else int(s) for s in shp)
                         fill = np.nan if np.dtype(dt).kind == "f" else 0
-                        _prealloc(cg, name, (2,) + shp, np.dtype(dt), fill, keep=keep)
+                        _label(_prealloc(cg, name, (2,) + shp, np.dtype(dt), fill, keep=keep), name)
                 _prealloc(h5, "header_checksum", (), np.uint64, 0, keep=keep)
                 keep[-1][()] = np.uint64(_header_digest(h5))
                 h5.flush()
@@ -1105,6 +1156,10 @@ class Results:
     extra_names: tuple
     metadata: dict
     schema_version: int = SCHEMA_VERSION
+    #: {field: units} as stored in the file's ``units`` attributes (per-tap fields, extras,
+    #: checkpoint fields, and the root's ``units_json``); empty for files written before
+    #: the attributes existed (their units are the same: :data:`UNITS`)
+    units: dict = None
 
     def _read(self, kind: str, amplitude: float, fn):
         key = amplitude_key(amplitude)
@@ -1200,9 +1255,25 @@ def open_results(path) -> Results:
                 extra_names=tuple(json.loads(str(r["extra_per_tap_json"]))),
                 metadata=json.loads(_read_str(h5["metadata_json"])),
                 schema_version=int(r["schema_version"]),
+                units=_file_units(h5),
             )
         except KeyError as exc:
             raise StoreError(f"{path}: malformed results file, missing {exc}") from None
+
+
+def _file_units(h5: h5py.File) -> dict:
+    """The ``units`` attributes of the first group of each kind, and the root's ``units_json``."""
+    out: dict = {}
+    for kind in ("ensemble", "trajectory"):
+        for g in list(h5[kind].values())[:1]:
+            for obj in [*g.values(), *(g["extra"].values() if "extra" in g else ()),
+                        *(g["checkpoint"].values() if "checkpoint" in g else ())]:
+                if isinstance(obj, h5py.Dataset) and "units" in obj.attrs:
+                    out.setdefault(obj.name.rsplit("/", 1)[1], str(obj.attrs["units"]))
+    if "units_json" in h5.attrs:
+        for k, v in json.loads(str(h5.attrs["units_json"])).items():
+            out.setdefault(k, v)
+    return out
 
 
 def verify(path) -> dict:
