@@ -1,14 +1,20 @@
 """Snapshots as LAMMPS dump text (readable by MDAnalysis, OVITO and LAMMPS itself).
 
-One file per replica, one frame per chosen tap, ``ITEM: TIMESTEP`` = tap index.
-The writer is a plain function so that ``validation/`` writes LAMMPS-engine
-snapshots in exactly the same format::
+One file per replica, one frame per chosen tap. ``ITEM: TIMESTEP`` holds the **tap
+index** (0 = the prepared bed, k = the measurement after tap k), not an MD timestep, in
+both engines' snapshots: MDAnalysis reports it as ``ts.data["step"]``, OVITO as the
+``Timestep`` attribute. The writer is a plain function so that ``validation/`` writes
+LAMMPS-engine snapshots in exactly the same format::
 
     with open("r0.dump", "w") as fh:
         write_dump_frame(fh, 0, positions, box_lo=(0, 0, 0), box_hi=(Lx, Ly, Lz))
 
-Coordinates are unscaled (``x y z``); the bottom wall makes z non-periodic, so
-the default boundary is ``pp pp fm`` (fixed bottom, shrink-wrapped top).
+Columns ``id type x y z [vx vy vz] diameter``: unscaled coordinates, and the sphere
+diameter (1, the unit of length) that granular readers and OVITO (which maps ``diameter``
+to its Radius property, halved) need to draw and analyse the spheres at their size. The
+bottom wall makes z non-periodic, so the default boundary is ``pp pp fm`` (fixed bottom,
+shrink-wrapped top). Readers that know only fully periodic boxes (MDAnalysis) must be told
+that z is open: :func:`validation.structure.load_dump_open_z`.
 """
 
 from __future__ import annotations
@@ -31,12 +37,14 @@ def write_dump_frame(
     ids: np.ndarray | None = None,
     boundary: Sequence[str] = ("pp", "pp", "fm"),
     types: np.ndarray | None = None,
+    diameters: np.ndarray | float = 1.0,
 ) -> None:
-    """Append one LAMMPS dump frame (``ITEM: ATOMS id type x y z [vx vy vz]``) to ``fh``.
+    """Append one LAMMPS dump frame (``ITEM: ATOMS id type x y z [vx vy vz] diameter``) to ``fh``.
 
     ``positions`` and ``velocities`` are (N, 3) float arrays; ``ids`` default to
-    1..N and ``types`` to 1. Floats are written with ``repr`` precision
-    (17 significant digits) so a frame reproduces the state bitwise.
+    1..N, ``types`` to 1 and ``diameters`` to 1.0 (the engines' unit sphere; a scalar or an
+    (N,) array). Floats are written with ``repr`` precision (17 significant digits) so a
+    frame reproduces the state bitwise. ``timestep`` is the tap index in tapsuite's dumps.
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3:
@@ -51,6 +59,10 @@ def write_dump_frame(
     types = np.ones(n, dtype=np.int64) if types is None else np.asarray(types, dtype=np.int64)
     if ids.shape != (n,) or types.shape != (n,):
         raise ValueError("ids and types must have shape (N,)")
+    diam = np.broadcast_to(np.asarray(diameters, dtype=np.float64), (n,)) if np.ndim(diameters) == 0 \
+        else np.asarray(diameters, dtype=np.float64)
+    if diam.shape != (n,) or not np.all(np.isfinite(diam) & (diam > 0)):
+        raise ValueError(f"diameters must be one positive number or shape ({n},) of positive numbers")
     lo = [float(x) for x in box_lo]
     hi = [float(x) for x in box_hi]
     if len(lo) != 3 or len(hi) != 3 or len(boundary) != 3:
@@ -64,13 +76,14 @@ def write_dump_frame(
         "ITEM: BOX BOUNDS " + " ".join(boundary),
     ]
     out += [f"{lo[d]!r} {hi[d]!r}" for d in range(3)]
-    cols = "id type x y z" + (" vx vy vz" if vel is not None else "")
+    cols = "id type x y z" + (" vx vy vz" if vel is not None else "") + " diameter"
     out.append("ITEM: ATOMS " + cols)
     fh.write("\n".join(out) + "\n")
-    fmt = "%d %d %.17g %.17g %.17g" + (" %.17g %.17g %.17g" if vel is not None else "")
+    fmt = "%d %d %.17g %.17g %.17g" + (" %.17g %.17g %.17g" if vel is not None else "") + " %.17g"
     table = [ids[:, None].astype(object), types[:, None].astype(object), pos]
     if vel is not None:
         table.append(vel)
+    table.append(diam[:, None])
     rows = np.hstack([np.asarray(t, dtype=object) for t in table])
     fh.write("\n".join(fmt % tuple(row) for row in rows))
     fh.write("\n")

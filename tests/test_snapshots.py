@@ -31,7 +31,7 @@ def test_frame_text_layout():
     write_dump_frame(fh, 4, np.array([[0.5, 1.0, 0.75]]), (0, 0, 0), (2.0, 3.0, 1.25))
     assert fh.getvalue().splitlines() == [
         "ITEM: TIMESTEP", "4", "ITEM: NUMBER OF ATOMS", "1", "ITEM: BOX BOUNDS pp pp fm",
-        "0.0 2.0", "0.0 3.0", "0.0 1.25", "ITEM: ATOMS id type x y z", "1 1 0.5 1 0.75",
+        "0.0 2.0", "0.0 3.0", "0.0 1.25", "ITEM: ATOMS id type x y z diameter", "1 1 0.5 1 0.75 1",
     ]
 
 

@@ -11,6 +11,12 @@ one file per replica, one frame per chosen tap).
   that bias, so their g(r) compare.
 * :func:`packing_profile`: phi(z), the volume fraction of spheres in horizontal slabs,
   from the exact sphere-slab intersection volumes.
+* :func:`load_dump_open_z`: the Universe to use for anything that measures distances.
+  MDAnalysis knows no mixed boundaries: it reads the dump's ``pp pp fm`` box as periodic
+  in z too, with the shrink-wrapped height, so a sphere on the floor and one at the top
+  right above it come out one image apart (the prepared bed of the demo scene's replica 0,
+  120 spheres, has 460 pairs closer than 1.05, and 462 that way). The helper makes z
+  effectively open.
 """
 
 from __future__ import annotations
@@ -23,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["StructureResult", "load_dump", "radial_distribution", "packing_profile",
-           "frame_positions"]
+__all__ = ["StructureResult", "load_dump", "load_dump_open_z", "radial_distribution",
+           "packing_profile", "frame_positions", "pairs_within"]
 
 
 def load_dump(path: str | os.PathLike, *, extra_height: float = 0.0):
@@ -42,6 +48,39 @@ def load_dump(path: str | os.PathLike, *, extra_height: float = 0.0):
         lx, ly = (float(x) for x in u.trajectory[0].dimensions[:2])
         u.trajectory.add_transformations(set_dimensions([lx, ly, top + extra_height, 90, 90, 90]))
     return u
+
+
+def load_dump_open_z(path: str | os.PathLike, *, cutoff: float = 10.0):
+    """An MDAnalysis Universe of a tapsuite dump with x and y periodic and z open.
+
+    MDAnalysis treats every box as periodic in all three directions. tapsuite's dumps are
+    periodic in x and y only (boundary ``pp pp fm``: the wall at z = 0, the top
+    shrink-wrapped to the highest sphere), so this sets every frame's z box length to the
+    highest sphere top over all frames plus ``cutoff``: no two spheres closer than
+    ``cutoff`` are then paired through the z boundary, and distances, neighbour searches
+    and g(r) up to ``cutoff`` (``MDAnalysis.lib.distances``, ``InterRDF``,
+    ``u.atoms.positions`` with ``box=u.dimensions``) are those of the open bed. The box
+    volume is then not the bed's: V = Lx Ly (max z + 1/2).
+
+        from validation.structure import load_dump_open_z
+        u = load_dump_open_z("demo_output/results.snapshots/A2.0_r000000.dump")
+    """
+    cutoff = float(cutoff)
+    if not (math.isfinite(cutoff) and cutoff > 0):
+        raise ValueError(f"cutoff must be a positive distance (diameters), got {cutoff!r}")
+    return load_dump(path, extra_height=cutoff)
+
+
+def pairs_within(positions: np.ndarray, box_xy, cutoff: float) -> int:
+    """Pairs of spheres closer than ``cutoff``, brute force: x and y periodic (minimum image
+    in ``box_xy`` = (Lx, Ly)), z open. The reference the MDAnalysis helper is tested against."""
+    pos = np.asarray(positions, dtype=np.float64)
+    d = pos[:, None, :] - pos[None, :, :]
+    for k, length in enumerate(box_xy[:2]):
+        d[..., k] -= length * np.round(d[..., k] / length)
+    r2 = np.einsum("ijk,ijk->ij", d, d)
+    i, j = np.triu_indices(len(pos), k=1)
+    return int(np.count_nonzero(r2[i, j] < cutoff * cutoff))
 
 
 def frame_positions(path, frames=(-1,)) -> list[np.ndarray]:
