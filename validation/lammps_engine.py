@@ -1,6 +1,6 @@
 """One replica through LAMMPS: load a prepared bed, tap, settle, measure.
 
-The protocol is that of ``DESIGN.md``, with the contact and the wall of
+The protocol is the EDMD engine's (``edmd.protocol``, docs/engine.md), with the contact and the wall of
 ``lammps_inputs/`` (Hertz or Hooke, ``damping coeff_restitution``, zero friction):
 
 * tap 0 is the prepared bed exactly as the data file holds it (the EDMD replica's bed);
