@@ -74,7 +74,7 @@ def test_zero_amplitude_tap_is_a_no_op():
     untapped = [twin.advance(5.0) and twin.volume for _ in range(3)]
     # bitwise: a tap of 0 changes nothing, so the bed evolves exactly as if left alone
     assert np.array_equal(tapped.volumes[1:], untapped)
-    # the bed never freezes (e -> 1 as u -> 0): its top spheres rattle, and V = A (max z + 1/2)
+    # the bed never freezes (e -> 1 as u -> 0): its top spheres rattle, and V = Lx Ly (max z + 1/2)
     # moves by ~1 % with them, but nothing compacts or dilates beyond that band
     np.testing.assert_allclose(tapped.volumes, tapped.volumes[0], rtol=2e-2)
 
