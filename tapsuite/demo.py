@@ -98,8 +98,11 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
             try:
                 with make_executor(workers=workers) as ex:
                     # 6 taps: a settled LAMMPS tap (at rest below the KE threshold) costs
-                    # 80k-160k steps here, so the leg's size keeps the demo near 5 minutes
-                    run_lammps_leg(scene, results, leg_dir, executor=ex, log=log, taps=6)
+                    # 80k-160k steps here, so the leg's size keeps the demo near 5 minutes;
+                    # never more than the EDMD ensemble has to compare with (a smaller --scene)
+                    run_lammps_leg(scene, results, leg_dir, executor=ex, log=log,
+                                   taps=min(6, scene.tapping.taps),
+                                   replicas=min(4, scene.ensemble.replicas))
                 outputs["lammps"] = str(leg_dir / "lammps.h5")
                 outputs["comparison"] = str(leg_dir / "comparison")
             except Exception as exc:  # noqa: BLE001 - keep the EDMD outputs, report the failure
