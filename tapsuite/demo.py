@@ -47,8 +47,10 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
 
     t0 = time.perf_counter()
     out = Path(output_dir)
+    scene = Scene.load(scene_path or find_scene("demo.toml"))  # bad input before any folder exists
+    if workers is not None and workers < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
     out.mkdir(parents=True, exist_ok=True)
-    scene = Scene.load(scene_path or find_scene("demo.toml"))
     results = out / "results.h5"
     log(f"tapsuite demo: scene {scene.source} -> {out}/")
 
@@ -96,8 +98,11 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
             try:
                 with make_executor(workers=workers) as ex:
                     # 6 taps: a settled LAMMPS tap (at rest below the KE threshold) costs
-                    # 80k-160k steps here, so the leg's size keeps the demo near 5 minutes
-                    run_lammps_leg(scene, results, leg_dir, executor=ex, log=log, taps=6)
+                    # 80k-160k steps here, so the leg's size keeps the demo near 5 minutes;
+                    # never more than the EDMD ensemble has to compare with (a smaller --scene)
+                    run_lammps_leg(scene, results, leg_dir, executor=ex, log=log,
+                                   taps=min(6, scene.tapping.taps),
+                                   replicas=min(4, scene.ensemble.replicas))
                 outputs["lammps"] = str(leg_dir / "lammps.h5")
                 outputs["comparison"] = str(leg_dir / "comparison")
             except Exception as exc:  # noqa: BLE001 - keep the EDMD outputs, report the failure
