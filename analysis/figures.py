@@ -132,7 +132,7 @@ def plot_ergodicity(erg_by_amplitude, *, ax=None):
     same_ens = len({erg_by_amplitude[a].n_ensemble for a in keys}) <= 1
     for c, a in enumerate(keys):
         r = erg_by_amplitude[a]
-        lab = (f"A = {a:g}" if a is not None else "trajectory") + f": {r.verdict}"
+        lab = (f"A = {a:g}" if a is not None else "trajectory") + f": {getattr(r, 'outcome', '') or r.verdict}"
         ax.plot(r.n, r.D, "o-", ms=3, color=cmap(c % 10), label=lab)
         if not same_ens:  # eps*(n, n_ens) differs between amplitudes: one curve each
             ax.plot(r.n, r.eps_star, "--", color=cmap(c % 10), lw=1)

@@ -27,8 +27,13 @@ from scipy import stats
 __all__ = [
     "PAPER_C",
     "SMIRNOV_TABLE",
+    "NO_POWER_EPS",
+    "POWER",
     "c_alpha",
+    "detectable_distance",
     "eps_star",
+    "ks_has_power",
+    "shift_of_distance",
     "ks_distance",
     "ks_distance_sorted",
     "ks_distance_binned",
@@ -131,6 +136,56 @@ def eps_star(n1, n2, alpha: float = 0.01, method: str = "paper"):
         raise ValueError(f"sample sizes must be >= 1, got n1={n1}, n2={n2}")
     out = c * np.sqrt((n1 + n2) / (n1 * n2))
     return float(out) if out.ndim == 0 else out
+
+
+#: Power at which detectable distances are quoted (:func:`detectable_distance`).
+POWER = 0.80
+#: A KS test whose critical distance eps* exceeds this has no power to call two samples
+#: compatible (``"no power"``, not ``"holds"``): at D = eps* the test rejects only about half
+#: the time, so with eps* > 0.5 it passes, half the time or more, two distributions whose CDFs
+#: differ by half the probability (two normals 1.35 sd apart: 2 Phi(1.35/2) - 1 = 0.5).
+NO_POWER_EPS = 0.5
+
+
+def detectable_distance(n1, n2, alpha: float = 0.01, method: str = "paper", power: float = POWER):
+    """Smallest true KS distance the two-sample test detects with probability >= ``power``.
+
+    A lower bound of the power that holds for *every* pair of distributions (Massey 1951):
+    where the true CDFs differ by delta, at x0, the sample D is at least
+    |F1_n(x0) - F2_n(x0)|, whose mean is delta and whose variance is
+    p1 (1 - p1) / n1 + p2 (1 - p2) / n2 <= (1/n1 + 1/n2) / 4. In the normal approximation
+    P(D > eps*) >= Phi((delta - eps*) / sigma), so the test detects every delta >= ::
+
+        eps*(n1, n2, alpha) + z_power * sqrt(1/n1 + 1/n2) / 2
+
+    with probability >= ``power`` (z_0.8 = 0.8416). It is nearly attained when the two
+    distributions differ at one point only (simulated: 80-84 % at this distance for n1 = 14 ..
+    100, n2 = 64 .. 10000); against a smooth alternative (a shift) the power at this distance
+    is higher (~97 %). Arrays broadcast (``method="exact"``: scalars only, as :func:`eps_star`).
+    """
+    power = float(power)
+    if not 0.5 <= power < 1.0:
+        raise ValueError(f"power must be in [0.5, 1), got {power}")
+    eps = eps_star(n1, n2, alpha, method)
+    z = float(stats.norm.ppf(power))
+    out = eps + z * 0.5 * np.sqrt(1.0 / np.asarray(n1, dtype=np.float64) + 1.0 / np.asarray(n2, dtype=np.float64))
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def shift_of_distance(d):
+    """The location shift, in standard deviations, of two equal-width normals at KS distance d.
+
+    D = 2 Phi(s/2) - 1, so s = 2 Phi^-1((1 + d) / 2); inf for d >= 1. A reading aid for a
+    KS distance (0.383 is a one-sd offset, 0.5 is 1.35 sd).
+    """
+    d = np.asarray(d, dtype=np.float64)
+    out = np.where(d >= 1.0, np.inf, 2.0 * stats.norm.ppf((1.0 + np.minimum(d, 1.0)) / 2.0))
+    return float(out) if out.ndim == 0 else out
+
+
+def ks_has_power(eps: float, limit: float = NO_POWER_EPS) -> bool:
+    """False when the critical distance ``eps`` is above ``limit`` (see :data:`NO_POWER_EPS`)."""
+    return bool(eps <= limit)
 
 
 def _as_sample(x, name: str) -> np.ndarray:

@@ -110,3 +110,56 @@ def test_bad_critical_value_arguments():
         eps_star(10, 10, alpha=1.5)
     with pytest.raises(ValueError, match="sample sizes"):
         eps_star(0, 10)
+
+
+# ------------------------------------------------------------------ power (detectable_distance)
+def _ks_power(rng, n1, n2, draw1, draw2, reps):
+    eps = eps_star(n1, n2)
+    return np.mean([ks_distance(draw1(n1), draw2(n2)) > eps for _ in range(reps)])
+
+
+@pytest.mark.parametrize("n1,n2", [(14, 64), (60, 5000)])
+def test_detectable_distance_is_detected_at_80_percent_even_in_the_worst_case(n1, n2):
+    from analysis.ks import detectable_distance, shift_of_distance
+
+    x = detectable_distance(n1, n2)
+    assert x == pytest.approx(eps_star(n1, n2) + stats.norm.ppf(0.8) * 0.5 * np.sqrt(1 / n1 + 1 / n2), rel=1e-12)
+    rng = np.random.default_rng(n1)
+
+    # the least favourable alternative: the CDFs differ (by x) at one point only, so the sample D
+    # has no other place to exceed eps*: mass x sits just below 0.5 in one sample, just above in the other
+    def spike(sign):
+        def draw(k):
+            at = rng.random(k) < x
+            return np.where(at, 0.5 + sign * 1e-3 * rng.random(k), rng.random(k))
+        return draw
+
+    reps = 1500  # binomial sd of a power near 0.8: 0.010
+    p_worst = _ks_power(rng, n1, n2, spike(-1), spike(+1), reps)
+    # Massey's bound: >= 80 % (3 sd tolerance); nearly attained (it is a bound, not a loose guess)
+    assert 0.77 <= p_worst <= 0.92, p_worst
+    # a smooth alternative at the same distance (a shift of s sd) is seen more often
+    s = shift_of_distance(x)
+    assert 2 * stats.norm.cdf(s / 2) - 1 == pytest.approx(x)
+    p_shift = _ks_power(rng, n1, n2, lambda k: rng.normal(s, 1, k), lambda k: rng.normal(0, 1, k), reps)
+    assert p_shift > p_worst
+    # at D = eps* itself the power is only about one half: the z term is needed
+    spike_at_eps = eps_star(n1, n2)
+
+    def spike_eps(sign):
+        def draw(k):
+            at = rng.random(k) < spike_at_eps
+            return np.where(at, 0.5 + sign * 1e-3 * rng.random(k), rng.random(k))
+        return draw
+
+    assert _ks_power(rng, n1, n2, spike_eps(-1), spike_eps(+1), 600) < 0.7
+
+
+def test_shift_of_distance_reads_known_values():
+    from analysis.ks import NO_POWER_EPS, ks_has_power, shift_of_distance
+
+    assert shift_of_distance(2 * stats.norm.cdf(0.5) - 1) == pytest.approx(1.0)
+    assert shift_of_distance(NO_POWER_EPS) == pytest.approx(1.349, abs=1e-3)
+    assert shift_of_distance(1.0) == np.inf
+    assert not ks_has_power(eps_star(4, 64)) and not ks_has_power(eps_star(2, 10))
+    assert ks_has_power(eps_star(50, 50))

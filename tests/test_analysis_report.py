@@ -100,7 +100,9 @@ def test_report_contents_are_right(report):
     assert c["6.0"]["mean_phi"] == pytest.approx(N * np.pi / 6 / c["6.0"]["mean_volume"], rel=1e-3)
     e = s["ergodicity"]
     assert e["6.0"]["verdict"] == "nonergodic" and e["6.0"]["ergodicity_gap"] > 0  # offset by 2/3 sigma
-    assert e["8.0"]["verdict"] == "ergodic"
+    assert e["8.0"]["outcome"] == "consistent with ergodic"
+    assert e["8.0"]["verdict"].startswith("consistent with ergodic (could detect gaps >= ")
+    assert 0 < e["8.0"]["detectable_distance"] <= e["8.0"]["max_detectable_distance"]
     assert e["6.0"]["burn_in"] == c["6.0"]["I"] + 1
     assert {tuple(x["amplitudes"]) for x in s["edwards"]} | {tuple(x["amplitudes"]) for x in s["edwards_skipped"]} \
         == {(6.0, 7.5), (7.5, 8.0)}

@@ -83,10 +83,11 @@ def test_a_three_tap_trajectory_is_not_ergodic():
     rng = np.random.default_rng(3)
     ens = 100 + rng.normal(size=500)
     r = Ergodicity(100 + rng.normal(size=3), ens).run().results
-    assert r.verdict == "cannot tell"
-    # a long trajectory from the same distribution is ergodic: the verdict is not always "cannot tell"
+    assert r.outcome == "inconclusive" and r.verdict.startswith("inconclusive: too few independent samples")
+    assert "fewer than 10 uncorrelated values" in r.verdict
+    # a long trajectory from the same distribution is ergodic: the verdict is not always inconclusive
     long = Ergodicity(100 + rng.normal(size=3000), ens).run().results
-    assert long.n_uncorrelated >= MIN_UNCORRELATED and long.verdict == "ergodic"
+    assert long.n_uncorrelated >= MIN_UNCORRELATED and long.outcome == "consistent with ergodic"
 
 
 def test_report_with_one_replica_says_cannot_tell_in_every_format(tmp_path, capsys):
@@ -115,7 +116,7 @@ def test_burn_in_beyond_the_trajectory_is_a_named_error_not_a_silent_cut(tmp_pat
         analyze(d, K=3, burn_in=100000)
     s, _ = analyze(d, K=3, burn_in=599)  # the largest that leaves 2 taps: kept as given
     assert s["ergodicity"]["2.0"]["burn_in"] == 599
-    assert s["ergodicity"]["2.0"]["verdict"] == "cannot tell"
+    assert s["ergodicity"]["2.0"]["verdict"].startswith("inconclusive: too few independent samples")
     # a scene's burn-in longer than a partial trajectory: skipped with a note, not cut
     d.trajectory_burn_in = 1000
     s, _ = analyze(d, K=3)
