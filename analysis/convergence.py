@@ -24,6 +24,28 @@ histogram of tap i is rho_i = the replicas' volumes at tap i.
 * <V> and <phi> use every tap past I(A): each replica's time average over taps
   I < i <= T, then the mean and the standard error over replicas — replicas are
   independent, so this error is honest whatever the correlation between taps.
+* The error of I(A) (``Convergence(..., bootstrap=200)``, :func:`bootstrap_equilibrium_step`):
+  I is a noisy first passage (in a stationary ensemble 3-10 % of taps fail the 25-lag
+  criterion by chance), so it is bootstrapped over replicas: draw n replicas with
+  replacement (whole rows: a replica's taps stay together), recompute I with the same
+  eps*(n, n) on the resampled histograms, repeat B times (seeded numpy Generator, default
+  seed :data:`BOOTSTRAP_SEED`: the same numbers on every run). Reported: the standard
+  deviation of the B values (``I_se``), the percentile interval at ``level`` (95 %, the
+  empirical quantiles of the B values: integers), B and how many resamples never met the
+  criterion (the interval's upper end is then None when more than (1 - level)/2 of them
+  did not: "beyond the last testable tap"). The interval is for an ensemble of this n:
+  eps* shrinks with n, so a larger ensemble resolves later relaxation and has a later I.
+  **It is conservative**: a resample's duplicated replicas make the KS distance between two
+  histograms that are nearly the same larger than in an ensemble of n distinct replicas
+  (the resample holds ~0.63 n of them), so chance failures of the criterion past I are more
+  frequent in resamples, and the interval reaches further up than the sampling spread of I.
+  Measured on synthetic ensembles with a known answer (tests/test_analysis_convergence.py,
+  docs/analysis.md): a relaxation that ends abruptly at tap t0 gives I = t0 in 93-99 % of
+  independent ensembles (sd of I 0.2-0.3 taps at n = 100-200, K = 5-10), a bootstrap sd of
+  0.9-2.5 taps, and a 95 % interval that covers t0 in 60 of 60 seeds; a gradual relaxation
+  (exponential, sd of I over ensembles 2.8 taps) gives a bootstrap sd of ~4 taps and covers
+  the median I of independent ensembles in 57 of 60 seeds. :func:`equilibrium_steps_differ` compares two
+  amplitudes' I through their bootstrap distributions.
 """
 
 from __future__ import annotations
@@ -34,8 +56,16 @@ import numpy as np
 
 from analysis.ks import eps_star, ks_distances_sorted
 
-__all__ = ["Convergence", "ConvergenceResults", "InvariantEnsemble", "binned_distances", "clean_ensemble",
-           "histogram_series"]
+__all__ = ["BOOTSTRAP_SEED", "Convergence", "ConvergenceResults", "EquilibriumStepBootstrap",
+           "InvariantEnsemble", "binned_distances", "bootstrap_equilibrium_step", "clean_ensemble",
+           "equilibrium_steps_differ", "first_passage", "histogram_series"]
+
+#: Default seed of the replica bootstrap of I(A): the same error bars on every run.
+BOOTSTRAP_SEED = 20120601
+#: Work (resamples x 2 replicas x (I + K)) above which Convergence skips its bootstrap with a
+#: note unless ``bootstrap_budget=None``: ~10 min of one core at the measured 0.5-1.3e-7 s per
+#: unit (the paper's 50000 replicas, I ~ 100, K = 25, 200 resamples: 2.5e9, ~4 min).
+BOOTSTRAP_BUDGET = 6e9
 
 
 def clean_ensemble(volumes, *, name: str = "volumes", amplitude=None) -> tuple[np.ndarray, int]:
@@ -92,6 +122,159 @@ def binned_distances(volumes, pairs, bins) -> np.ndarray:
     return np.abs(cdf[pairs[:, 0]] - cdf[pairs[:, 1]]).max(axis=1)
 
 
+def first_passage(volumes, K: int, eps: float, weights=None) -> np.ndarray:
+    """I for each row of ``weights``: the first tap i <= T - K with D < eps for all k = 1..K.
+
+    ``volumes`` [n, taps+1] (finite), ``weights`` [B, n] integer counts per replica (a
+    resample: replica r taken weights[b, r] times; default one row of ones, the ensemble
+    itself). D is the exact raw-sample KS distance between the weighted histograms of
+    taps i and i + k (ties included: CDFs compared after the last of equal values).
+    Returns int64 [B], -1 where no tap qualifies. Taps are examined in order and a row
+    stops at its first passage: the work is ~ B x 2n x (mean I + a few K) element operations.
+    """
+    v = np.asarray(volumes, dtype=np.float64)
+    n, ntap = v.shape
+    T = ntap - 1
+    W = np.ones((1, n), dtype=np.int32) if weights is None else np.asarray(weights, dtype=np.int32)
+    if W.ndim != 2 or W.shape[1] != n:
+        raise ValueError(f"weights must be [resamples, {n}], got shape {W.shape}")
+    totals = W.sum(axis=1)
+    if (totals <= 0).any():
+        raise ValueError("every resample needs at least one replica")
+    out = np.full(W.shape[0], -1, dtype=np.int64)
+    alive = np.arange(W.shape[0])
+    signed = np.concatenate([W, -W], axis=1)  # [B, 2n]: +count at tap i, -count at tap i + k
+    chunk = max(1, (1 << 23) // (2 * n))  # resamples per block: ~32 MB of int32 temporaries
+    # D < eps  <=>  max |count difference| < eps * total (strictly: a D on the lattice of
+    # count / total equal to eps, as with c_method="exact", is not below it)
+    limit = eps * totals * (1.0 - 1e-12)
+    for i in range(T - K + 1):
+        if alive.size == 0:
+            break
+        ok = np.ones(alive.size, dtype=bool)
+        for k in range(1, K + 1):
+            pooled = np.concatenate([v[:, i], v[:, i + k]])
+            order = np.argsort(pooled, kind="stable")
+            sv = pooled[order]
+            ends = np.flatnonzero(np.append(sv[1:] != sv[:-1], True))  # last of equal values
+            idx = np.flatnonzero(ok)
+            for c0 in range(0, idx.size, chunk):
+                rows = alive[idx[c0:c0 + chunk]]
+                diff = np.cumsum(signed[np.ix_(rows, order)], axis=1, dtype=np.int32)
+                ok[idx[c0:c0 + chunk]] = np.abs(diff[:, ends]).max(axis=1) < limit[rows]
+            if not ok.any():
+                break
+        out[alive[ok]] = i
+        alive = alive[~ok]
+    return out
+
+
+@dataclass
+class EquilibriumStepBootstrap:
+    """The replica bootstrap of I(A) (see the module docstring for the method)."""
+
+    I: int | None                 # the ensemble's own first passage
+    draws: np.ndarray = field(repr=False)   # I of each resample, -1 where none
+    resamples: int = 0
+    never: int = 0                # resamples in which no tap met the criterion
+    se: float | None = None       # standard deviation of the draws that converged
+    interval: tuple = (None, None)  # percentile interval (upper None: beyond the last testable tap)
+    level: float = 0.95
+    seed: int | None = BOOTSTRAP_SEED
+    method: str = ""
+
+    def summary(self) -> dict:
+        return {"I": self.I, "I_se": self.se, "I_interval": list(self.interval),
+                "I_interval_level": self.level, "I_resamples": self.resamples,
+                "I_resamples_never_converged": self.never, "I_bootstrap_seed": self.seed,
+                "I_error_method": self.method}
+
+
+def _quantiles(x: np.ndarray, level: float) -> tuple:
+    """Percentile interval of integer draws (inf = never), as data values (inverted CDF)."""
+    q = np.quantile(x, [(1.0 - level) / 2.0, (1.0 + level) / 2.0], method="inverted_cdf")
+    return tuple(None if not np.isfinite(e) else int(e) for e in q)
+
+
+def bootstrap_equilibrium_step(volumes, *, K: int = 25, alpha: float = 0.01, c_method: str = "paper",
+                               resamples: int = 200, level: float = 0.95, seed: int | None = BOOTSTRAP_SEED,
+                               amplitude=None) -> EquilibriumStepBootstrap:
+    """Bootstrap of I over replicas: ``resamples`` draws of n replicas with replacement.
+
+    ``volumes`` [replica, tap] as for :class:`Convergence` (all-NaN rows dropped). Each
+    resample's I uses the same eps*(n, n) as the ensemble's (n = replicas); ``seed`` seeds
+    a numpy Generator (resample b is drawn b-th from it, so the first B of a larger run are
+    the same B). See the module docstring for what the interval means and its calibration.
+    """
+    v, _ = clean_ensemble(volumes, amplitude=amplitude)
+    n = v.shape[0]
+    resamples = int(resamples)
+    if resamples < 1:
+        raise ValueError(f"resamples must be >= 1, got {resamples}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    eps = float(eps_star(n, n, alpha, c_method))
+    own = int(first_passage(v, K, eps)[0])
+    rng = np.random.default_rng(seed)
+    W = np.empty((resamples, n), dtype=np.int32)
+    for b in range(resamples):
+        W[b] = np.bincount(rng.integers(0, n, n), minlength=n)
+    draws = first_passage(v, K, eps, W)
+    done = draws >= 0
+    x = np.where(done, draws, np.inf).astype(np.float64)
+    se = float(draws[done].std(ddof=1)) if done.sum() >= 2 else None
+    method = (f"bootstrap over replicas: {resamples} resamples of the {n} replicas with replacement "
+              f"(seed {seed}), I recomputed with the same eps*(n, n) = {eps:.4g}; I_se = sd of the "
+              f"resamples' I, I_interval = their {100 * level:g} % percentile interval (conservative: "
+              f"duplicated replicas make chance failures past I more frequent)")
+    return EquilibriumStepBootstrap(I=own if own >= 0 else None, draws=draws, resamples=resamples,
+                                    never=int((~done).sum()), se=se, interval=_quantiles(x, level),
+                                    level=float(level), seed=seed, method=method)
+
+
+def equilibrium_steps_differ(a, b, *, level: float = 0.95, labels=("A1", "A2")) -> dict:
+    """Does I differ between two amplitudes beyond the errors?
+
+    ``a``, ``b``: :class:`ConvergenceResults` run with ``bootstrap`` > 0 (or
+    :class:`EquilibriumStepBootstrap`). The two ensembles are independent, so the
+    distribution of I_a - I_b is that of every pair (draw of a, draw of b); the verdict
+    is "differ" when its percentile interval at ``level`` excludes 0. A resample that
+    never converges counts as I = +inf (so a pair of them is a difference of 0: undecided).
+    Returns differ (bool, or None when either I is undefined), difference, interval,
+    level, resamples and a sentence.
+    """
+    boots, missing = [], []
+    for r, lab in zip((a, b), labels):
+        bs = r if isinstance(r, EquilibriumStepBootstrap) else getattr(r, "bootstrap", None)
+        if bs is None and getattr(r, "I", 0) is None:  # never converged (or cannot tell): no I at all
+            missing.append(lab)
+        elif bs is None:
+            raise ValueError(f"{lab}: no bootstrap of I (run Convergence with bootstrap=200)")
+        elif bs.I is None:
+            missing.append(lab)
+        boots.append(bs)
+    if missing:
+        return {"differ": None, "difference": None, "interval": [None, None], "level": level,
+                "resamples": [0 if bs is None else bs.resamples for bs in boots],
+                "statement": f"cannot compare I: no equilibrium step at {', '.join(missing)}"}
+    ba, bb = boots
+    la, lb = labels
+    xa = np.where(ba.draws >= 0, ba.draws, np.inf).astype(np.float64)
+    xb = np.where(bb.draws >= 0, bb.draws, np.inf).astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        d = (xa[:, None] - xb[None, :]).ravel()
+    d[np.isnan(d)] = 0.0  # both never converged: no information on the difference
+    lo, hi = np.quantile(d, [(1.0 - level) / 2.0, (1.0 + level) / 2.0], method="inverted_cdf")
+    differ = bool(lo > 0 or hi < 0)
+    diff = ba.I - bb.I
+    fmt = lambda e: ("-inf" if e < 0 else "+inf") if not np.isfinite(e) else f"{int(e)}"  # noqa: E731
+    statement = (f"I({la}) - I({lb}) = {diff}, {100 * level:g} % bootstrap interval [{fmt(lo)}, {fmt(hi)}]: "
+                 + ("I differs beyond the errors" if differ else "no difference beyond the errors"))
+    return {"differ": differ, "difference": diff,
+            "interval": [None if not np.isfinite(lo) else int(lo), None if not np.isfinite(hi) else int(hi)],
+            "level": level, "resamples": [ba.resamples, bb.resamples], "statement": statement}
+
+
 @dataclass
 class InvariantEnsemble:
     """The invariant ensemble beyond I(A)."""
@@ -128,9 +311,27 @@ class ConvergenceResults:
     later_fraction: float | None = None  # fraction of eligible taps i >= I that also meet the criterion
     mean_volume_by_tap: np.ndarray = field(repr=False, default=None)   # ensemble mean per tap
     mean_volume_se_by_tap: np.ndarray = field(repr=False, default=None)
+    bootstrap: EquilibriumStepBootstrap | None = field(repr=False, default=None)  # the error of I
+    bootstrap_note: str = ""             # why there is none, when asked for and not computed
+
+    @property
+    def I_se(self) -> float | None:
+        return None if self.bootstrap is None else self.bootstrap.se
+
+    @property
+    def I_interval(self) -> tuple:
+        return (None, None) if self.bootstrap is None else self.bootstrap.interval
 
     def summary(self) -> dict:
         inv = self.invariant
+        if self.bootstrap is not None:
+            err = {k: v for k, v in self.bootstrap.summary().items() if k != "I"}
+        else:
+            err = {"I_se": None, "I_interval": [None, None], "I_resamples": 0,
+                   "I_error_method": self.bootstrap_note or "not computed (Convergence(bootstrap=0))"}
+        return {**self._summary(inv), **err}
+
+    def _summary(self, inv) -> dict:
         return {
             "I": self.I, "converged": self.converged, "verdict": self.verdict,
             "testable": self.testable, "reason": self.reason,
@@ -159,11 +360,19 @@ class Convergence:
     bins : None (default) for the exact raw-sample distance; an int or an array of
         edges for the distance between binned histograms on common bins over all
         taps (analysis.ks.ks_distance_binned: CDFs compared at bin edges only).
+    bootstrap : resamples of the replica bootstrap of I (0, the default: none; the report
+        uses 200). Computed when the ensemble converged and the distances are raw-sample
+        ones; results.bootstrap, I_se, I_interval (see :func:`bootstrap_equilibrium_step`).
+    seed, level : the bootstrap's seed (default :data:`BOOTSTRAP_SEED`) and interval level.
+    bootstrap_budget : largest work (resamples x 2 replicas x (I + K)) the bootstrap may take
+        (default :data:`BOOTSTRAP_BUDGET`, ~10 min); beyond it the bootstrap is skipped with
+        a note (``bootstrap_note``); None: no limit.
     """
 
     def __init__(self, volumes, *, K: int = 25, alpha: float = 0.01, c_method: str = "paper",
                  n_particles: int | None = None, invariant_tap="last", amplitude=None,
-                 bins=None, grid_size: int = 16384):
+                 bins=None, grid_size: int = 16384, bootstrap: int = 0, seed: int | None = BOOTSTRAP_SEED,
+                 level: float = 0.95, bootstrap_budget: float | None = BOOTSTRAP_BUDGET):
         self.volumes = volumes
         self.K = int(K)
         if self.K < 1:
@@ -175,6 +384,12 @@ class Convergence:
         self.amplitude = amplitude
         self.bins = bins
         self.grid_size = grid_size
+        self.bootstrap = int(bootstrap)
+        if self.bootstrap < 0:
+            raise ValueError(f"bootstrap must be >= 0 resamples, got {bootstrap}")
+        self.seed = seed
+        self.level = float(level)
+        self.bootstrap_budget = bootstrap_budget
         self.results: ConvergenceResults | None = None
 
     def run(self) -> "Convergence":
@@ -247,7 +462,26 @@ class Convergence:
             mean_volume_by_tap=v.mean(axis=0),
             mean_volume_se_by_tap=v.std(axis=0, ddof=1) / np.sqrt(n_rep) if n_rep > 1 else np.full(ntap, np.nan),
         )
+        if self.bootstrap:
+            self._bootstrap(v, I, n_rep)
         return self
+
+    def _bootstrap(self, v, I, n_rep) -> None:
+        res = self.results
+        work = float(self.bootstrap) * 2 * n_rep * ((I or 0) + self.K)
+        if not res.converged:
+            res.bootstrap_note = f"not computed: {res.verdict} (no equilibrium step to put an error on)"
+        elif self.bins is not None:
+            res.bootstrap_note = "not computed: the bootstrap uses raw-sample distances (bins=None)"
+        elif self.bootstrap_budget is not None and work > self.bootstrap_budget:
+            res.bootstrap_note = (f"not computed: {self.bootstrap} resamples x 2 x {n_rep} replicas x "
+                                  f"(I + K = {I + self.K}) ~ {work:.2g} units of work (~1e-7 s each), "
+                                  f"over the budget {self.bootstrap_budget:.2g} (bootstrap_budget=None "
+                                  f"runs it)")
+        else:
+            res.bootstrap = bootstrap_equilibrium_step(
+                v, K=self.K, alpha=self.alpha, c_method=self.c_method, resamples=self.bootstrap,
+                level=self.level, seed=self.seed, amplitude=self.amplitude)
 
     def plot(self, ax=None, **kw):
         """Fig. 2 panel for this amplitude (see analysis.figures.plot_ks_distances)."""
