@@ -87,7 +87,8 @@ def _exact_critical(n1: int, n2: int, alpha: float) -> float | None:
     """Smallest attainable D with exact two-sample P(D' >= D) <= alpha (small samples).
 
     Uses scipy's exact two-sample distribution (the one ``ks_2samp(method='exact')``
-    uses). Returns None when it is not available or the samples are too large.
+    uses). Returns None when it is not available or the samples are too large, and inf when
+    no D <= 1 reaches the level (tiny samples: n1 = n2 = 2 has P(D = 1) = 1/3).
     """
     try:
         from scipy.stats._stats_py import _attempt_exact_2kssamp
@@ -97,6 +98,11 @@ def _exact_critical(n1: int, n2: int, alpha: float) -> float | None:
         return None
     g = math.gcd(n1, n2)
     lcm = n1 // g * n2
+    ok, _, p_one = _attempt_exact_2kssamp(n1, n2, g, 1.0, "two-sided")
+    if not ok:
+        return None
+    if p_one > alpha:  # not even disjoint samples (D = 1) are significant: the test cannot reject
+        return math.inf
     lo, hi = 1, lcm  # D = j / lcm; find the smallest j with p(j) <= alpha
     while lo < hi:
         mid = (lo + hi) // 2
@@ -118,6 +124,8 @@ def eps_star(n1, n2, alpha: float = 0.01, method: str = "paper"):
     ``scipy.stats.kstwo.isf(alpha, round(n1 n2 / (n1 + n2)))`` (the distribution
     ``ks_2samp`` uses for its p-value at large n). ``"exact"`` is scalar only.
     eps*(45000, 45000) = 0.01087 (the paper's 0.0109); eps*(50000, 50000) = 0.01031.
+    ``"exact"`` is inf when no distance reaches the level (e.g. n1 = n2 = 4 at alpha = 0.01:
+    P(D = 1) = 2/70).
     """
     if method == "exact":
         a = _check_alpha(alpha)
