@@ -183,6 +183,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", required=True, help="comparison folder")
     c.add_argument("--tail", type=int, default=None, help="compare the last TAIL taps (default: the module's)")
     c.add_argument("--alpha", type=float, default=0.01, help="KS significance level")
+    c.add_argument("--allow-different", action="store_true",
+                   help="compare stores of different scenes anyway (warns; by default they are refused)")
 
     w = sub.add_parser("sweep", help="speed/accuracy sweep of both engines on a (small) scene, validation.sweep")
     w.add_argument("scene", help="scene file (TOML); use a small ensemble")
@@ -384,10 +386,13 @@ def _cmd_compare(args, argv) -> int:
         raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha}")
     created = _output_folder(args.output)
     try:
-        write_comparison(args.a, args.b, args.output, tail=args.tail, alpha=args.alpha)
+        res = write_comparison(args.a, args.b, args.output, tail=args.tail, alpha=args.alpha,
+                               allow_different=args.allow_different)
     except BaseException:
         _drop_empty(created)
         raise
+    for w in res.get("warnings", ()):
+        print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     print(f"tapsuite: comparison written to {args.output}/")
     return EXIT_OK
 

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from analysis.store import ResultsStore
-from validation.compare import EngineComparison, write_comparison
+from validation.compare import EngineComparison, SceneMismatch, write_comparison
 
 
-def make_store(path, volumes_by_amp, *, engine, seeds=None, n=30, box=(4.0, 4.0)):
+def make_store(path, volumes_by_amp, *, engine, seeds=None, n=30, box=(4.0, 4.0), scene_text="# test\n"):
     amps = sorted(volumes_by_amp)
     reps, taps1 = next(iter(volumes_by_amp.values())).shape
     seeds = np.arange(reps, dtype=np.uint64) if seeds is None else seeds
-    with ResultsStore.create(path, scene_text="# test\n", engine=engine, engine_version="0",
+    with ResultsStore.create(path, scene_text=scene_text, engine=engine, engine_version="0",
                              amplitudes=amps, replicas=reps, taps=taps1 - 1, seeds=seeds,
                              n_particles=n, box_lengths=box) as st:
         for a in amps:
@@ -41,14 +41,21 @@ def test_known_numbers(tmp_path):
     phi = 30 * math.pi / 6 / va[2.0][:, 3:]
     assert r["mean_phi_a"] == pytest.approx(phi.mean(axis=1).mean(), rel=1e-14)
     assert r["ks_distance"] == 1.0  # shifted by 10 sigma: disjoint final-tap samples
-    verdict = {v["claim"]: v["holds"] for v in c["verdicts"]}
-    # means, histograms and paired differences disagree; the ranking of the trend holds
-    # (a constant shift keeps the order of <phi>(A))
-    assert all(holds == ("same ranking" in claim) for claim, holds in verdict.items())
-    # the same file against itself: everything agrees
+    status = {v["claim"]: v["status"] for v in c["verdicts"]}
+    # means, histograms and paired differences disagree (a KS rejection stands even where the
+    # test is weak); the ranking of the trend is right (a constant shift keeps the order of
+    # <phi>(A)) but three amplitudes cannot show it: exact p = 1/3 for rho = 1
+    assert all(st == ("no power" if "same ranking" in claim else "fails") for claim, st in status.items())
+    assert c["spearman"]["volume"]["rho"] == 1.0 and c["spearman"]["volume"]["p"] == pytest.approx(1 / 3)
+    assert all(v["holds"] is (None if v["status"] == "no power" else v["status"] == "holds")
+               for v in c["verdicts"])
+    # the same file against itself: nothing disagrees, but 20 replicas give the KS test no power
     same = EngineComparison(a, a, tail=2).run().results
-    assert all(v["holds"] for v in same["verdicts"])
-    assert all(x["ks_distance"] == 0.0 for x in same["rows"])
+    st = {v["claim"]: v["status"] for v in same["verdicts"]}
+    assert all(s == ("no power" if ("KS" in claim or "same ranking" in claim) else "holds")
+               for claim, s in st.items()), st
+    assert all(x["ks_distance"] == 0.0 and x["ks_pvalue"] == 1.0 for x in same["rows"])
+    assert all(x["ks_eps_star"] == 0.55 and not x["ks_has_power"] for x in same["rows"])  # exact, n = 20, 20
     assert same["spearman"]["volume"]["rho"] == pytest.approx(1.0)
 
 
@@ -72,8 +79,116 @@ def test_different_systems_refused(tmp_path):
     v = {1.0: np.full((3, 2), 40.0)}
     a = make_store(tmp_path / "a.h5", v, engine="edmd", n=30)
     b = make_store(tmp_path / "b.h5", v, engine="lammps", n=31)
-    with pytest.raises(ValueError, match="different systems"):
+    with pytest.raises(SceneMismatch, match=r"different scenes: store N: 30 vs 31"):
         EngineComparison(a, b).run()
+
+
+def _scene(n=30, taps=4, replicas=20, amps=(1.0, 2.0, 3.0), law="constant", seed=1, lammps=None, extra=""):
+    text = (f'name = "t"\n[system]\nn_particles = {n}\nphi_initial = 0.2\n'
+            f'[restitution]\nlaw = "{law}"\ne = 0.8\n' + ("u_c = 0.05\n" if law == "threshold" else "")
+            + f"[tapping]\namplitudes = {list(amps)}\ninterval = 4.0\ntaps = {taps}\n"
+            f"[ensemble]\nreplicas = {replicas}\nseed = {seed}\n" + extra)
+    if lammps:
+        text += "[lammps]\n" + "".join(f"{k} = {v!r}\n" for k, v in lammps.items())
+    return text
+
+
+def _vols(rng, amps=(1.0, 2.0, 3.0), reps=20, taps=4):
+    return {a: 40.0 + a + rng.normal(0, 0.5, (reps, taps + 1)) for a in amps}
+
+
+def test_different_scenes_refused_naming_every_difference(tmp_path):
+    rng = np.random.default_rng(20)
+    a = make_store(tmp_path / "a.h5", _vols(rng), engine="edmd", scene_text=_scene())
+    cases = {
+        "n": (dict(n=40), r"\[system\] n_particles: 30 vs 40"),
+        "taps": (dict(taps=6), r"\[tapping\] taps: 4 vs 6"),
+        "replicas": (dict(replicas=8), r"\[ensemble\] replicas: 20 vs 8"),
+        "amplitudes": (dict(amps=(1.0, 2.0)), r"\[tapping\] amplitudes: \[1.0, 2.0, 3.0\] vs \[1.0, 2.0\]"),
+        "law": (dict(law="threshold"), r"\[restitution\] law: 'constant' vs 'threshold'.*"
+                                        r"\[restitution\] u_c: \(absent\) vs 0.05"),
+    }
+    for what, (kw, msg) in cases.items():
+        amps = kw.get("amps", (1.0, 2.0, 3.0))
+        vols = _vols(rng, amps=amps, reps=kw.get("replicas", 20), taps=kw.get("taps", 4))
+        b = make_store(tmp_path / f"b_{what}.h5", vols, engine="lammps", n=kw.get("n", 30),
+                       scene_text=_scene(**kw))
+        with pytest.raises(SceneMismatch, match=msg):
+            EngineComparison(a, b).run()
+        with pytest.raises(ValueError, match="--allow-different compares them anyway"):
+            write_comparison(a, b, tmp_path / f"out_{what}")
+        assert not (tmp_path / f"out_{what}" / "comparison.json").exists()
+        if what != "law":
+            res = EngineComparison(a, b, allow_different=True).run().results
+            assert res["scene_differences"] and len(res["warnings"]) == 1
+            continue
+        # allowed: compared, with the differences as warnings in the results and both reports
+        res = write_comparison(a, b, tmp_path / f"out_{what}", allow_different=True)
+        assert res["scene_differences"] and len(res["warnings"]) == 1
+        assert "different scenes, compared anyway" in res["warnings"][0]
+        md = (tmp_path / f"out_{what}" / "comparison.md").read_text()
+        html = (tmp_path / f"out_{what}" / "comparison.html").read_text()
+        assert "> **WARNING:**" in md and res["scene_differences"][0] in md
+        assert "<b>WARNING</b>" in html
+
+
+def test_engine_specific_tables_and_seed_are_not_the_protocol(tmp_path):
+    rng = np.random.default_rng(21)
+    a = make_store(tmp_path / "a.h5", _vols(rng), engine="edmd",
+                   scene_text=_scene(extra="[snapshots]\nevery = 2\n[trajectory]\ntaps = 100\n"))
+    b = make_store(tmp_path / "b.h5", _vols(rng), engine="lammps",
+                   scene_text=_scene(seed=99, lammps={"contact_time": 0.01, "restitution": 0.8}))
+    res = EngineComparison(a, b).run().results
+    assert res["scene_differences"] == [] and res["warnings"] == [] and res["scene_notes"] == []
+    # a scene text that is not TOML, or has no protocol in it: the headers are still compared
+    for name, text, why in (("c", "[system\nn = ", "not TOML"), ("d", "# test\n", "no protocol keys")):
+        c = make_store(tmp_path / f"{name}.h5", _vols(rng), engine="lammps", scene_text=text)
+        res = EngineComparison(a, c).run().results
+        assert res["scene_differences"] == [] and why in res["scene_notes"][0]
+    e = make_store(tmp_path / "e.h5", _vols(rng, reps=5), engine="lammps", scene_text="# test\n")
+    with pytest.raises(SceneMismatch, match=r"different scenes: store replicas: 20 vs 5"):
+        EngineComparison(a, e).run()
+
+
+def test_ks_without_power_is_not_a_pass(tmp_path):
+    """Same law in both stores: a pass at 2 or 4 replicas means nothing (eps* 1 and 0.77)."""
+    rng = np.random.default_rng(22)
+    big = _vols(rng, reps=64)
+    a = make_store(tmp_path / "a.h5", big, engine="edmd", scene_text=_scene(replicas=64))
+    for reps in (2, 4):
+        small = {k: v[:reps] + 0.0 for k, v in _vols(rng, reps=reps).items()}
+        b = make_store(tmp_path / f"b{reps}.h5", small, engine="lammps", scene_text=_scene(replicas=reps))
+        res = EngineComparison(a, b, tail=2, allow_different=True).run().results
+        ks = [v for v in res["verdicts"] if "KS" in v["claim"]]
+        assert len(ks) == 2 and all(v["status"] == "no power" and v["holds"] is None for v in ks), ks
+        assert all("eps* > 0.5" in v["detail"] for v in ks)
+        assert all(not r["ks_has_power"] and r["ks_eps_star"] > 0.5 for r in res["rows"])
+        assert all(r["ks_pvalue"] > 0.01 for r in res["rows"])
+    # with 64 replicas on both sides the test has power (eps* = 0.30) and passes
+    c = make_store(tmp_path / "c.h5", _vols(rng, reps=64), engine="lammps", scene_text=_scene(replicas=64))
+    res = EngineComparison(a, c, tail=2).run().results
+    ks = [v for v in res["verdicts"] if "KS" in v["claim"]]
+    assert all(v["status"] == "holds" and v["holds"] is True for v in ks), ks
+    # a rejection needs no power: 4 replicas shifted far beyond the 64 are a failure, not "no power"
+    far = {k: v[:4] + 50.0 for k, v in _vols(rng, reps=4).items()}
+    d = make_store(tmp_path / "d.h5", far, engine="lammps", scene_text=_scene(replicas=4))
+    res = EngineComparison(a, d, tail=2, allow_different=True).run().results
+    assert all(v["status"] == "fails" for v in res["verdicts"] if "KS" in v["claim"])
+
+
+def test_spearman_p_values_are_exact(tmp_path):
+    rng = np.random.default_rng(23)
+    for amps, p_perfect in (((1.0, 2.0, 3.0), 1 / 3), ((1.0, 2.0, 3.0, 4.0), 1 / 12)):
+        va = _vols(rng, amps=amps, reps=30)
+        a = make_store(tmp_path / f"a{len(amps)}.h5", va, engine="edmd", scene_text=_scene(amps=amps, replicas=30))
+        b = make_store(tmp_path / f"b{len(amps)}.h5", {k: v + 0.01 for k, v in va.items()}, engine="lammps",
+                       scene_text=_scene(amps=amps, replicas=30))
+        res = EngineComparison(a, b, tail=2).run().results
+        sp = res["spearman"]["volume"]
+        assert sp["rho"] == 1.0 and sp["p"] == pytest.approx(p_perfect, rel=1e-12)  # not the t test's 0
+        assert sp["min_p"] == pytest.approx(p_perfect) and sp["method"].startswith("exact")
+        v = next(v for v in res["verdicts"] if "same ranking" in v["claim"] and "(volume)" in v["claim"])
+        assert v["status"] == "no power" and "smallest attainable p" in v["detail"]
 
 
 def test_edmd_against_lammps_on_paired_beds(tmp_path):
@@ -125,3 +240,22 @@ restitution = 0.8
     assert 0.95 <= st["first_peak_a"] <= 1.05 and 0.95 <= st["first_peak_b"] <= 1.05
     assert (tmp_path / "cmp" / "structure_A1.0.png").is_file()
     assert any("contact peaks" in v["claim"] for v in res["verdicts"])
+
+
+def test_cli_compare_refuses_different_scenes_exit_2_unless_allowed(tmp_path, capsys):
+    from tapsuite.cli import main
+
+    rng = np.random.default_rng(24)
+    a = make_store(tmp_path / "a.h5", _vols(rng), engine="edmd", scene_text=_scene())
+    b = make_store(tmp_path / "b.h5", _vols(rng, reps=8), engine="lammps", scene_text=_scene(replicas=8))
+    out = tmp_path / "cmp"
+    rc = main(["compare", str(a), str(b), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "different scenes: [ensemble] replicas: 20 vs 8" in err and "--allow-different" in err
+    assert not (out / "comparison.json").exists()
+    rc = main(["compare", str(a), str(b), "-o", str(out), "--allow-different"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "tapsuite: WARNING:" in err and "[ensemble] replicas: 20 vs 8" in err
+    doc = json.loads((out / "comparison.json").read_text())
+    assert doc["scene_differences"] == ["[ensemble] replicas: 20 vs 8"] and doc["warnings"]
+    assert "WARNING" in (out / "comparison.md").read_text()

@@ -57,3 +57,7 @@ def test_lammps_leg_against_edmd(tmp_path):
     assert res["taps_compared"] == [2, 2]
     assert "2.0" in res["structure"] and res["structure"]["2.0"]["replicas"] == 2
     assert (tmp_path / "leg" / "comparison" / "comparison.html").is_file()
+    # the leg is a cut of the EDMD scene: compared anyway, and the report says what differs
+    assert "[tapping] taps: 4 vs 2" in res["scene_differences"]
+    assert "[ensemble] replicas: 4 vs 3" in res["scene_differences"]
+    assert res["warnings"] and "WARNING" in (tmp_path / "leg" / "comparison" / "comparison.md").read_text()

@@ -7,14 +7,28 @@ both volume measures (the paper's V and the bulk Lx Ly 2<z>):
   last ``tail`` taps (default: the second half), then mean and standard error over the
   completed replicas;
 * relative differences of the means;
-* the KS distance between the engines' final-tap ensembles (independent replicas) with
-  the 99 % critical value eps*(n1, n2) of :func:`analysis.ks.eps_star`;
+* the KS distance between the engines' final-tap ensembles (independent replicas), its
+  p-value (``scipy.stats.ks_2samp``: exact for samples up to 10000) and the finite-sample
+  99 % critical value eps*(n1, n2) (:func:`analysis.ks.eps_star`, ``method="exact"``); a
+  claim of compatibility whose eps* exceeds :data:`analysis.ks.NO_POWER_EPS` (0.5) is
+  reported as **no power**, not "holds" (a rejection stands at any n);
 * for the replica seeds both files hold (the same prepared beds: paired replicas, e.g. a
   LAMMPS leg run on the first replicas of an EDMD ensemble), the paired difference of the
   per-replica means with its standard error;
-* across amplitudes, the Spearman rank correlation of the two <phi>(A) trends;
+* across amplitudes, the Spearman rank correlation of the two <phi>(A) trends with its
+  exact permutation p-value (:func:`analysis.exact.spearman_exact`: all n! orderings for
+  n <= 8); "no power" when even a perfect ranking could not reach p <= alpha (n <= 5 at
+  1 %: the smallest attainable p is 2/n!), or rho >= 0.8 with p > alpha;
 
-and one verdict line per claim. :func:`write_comparison` writes JSON, Markdown, HTML and
+and one verdict per claim: ``claim``, ``status`` ("holds", "fails" or "no power"),
+``holds`` (True, False, or None for no power) and ``detail``.
+
+The two stores must hold the same protocol (:func:`scene_differences`: the stored scenes'
+tables except the engine-specific ``[lammps]``, the outputs ``[snapshots]``, the
+``[trajectory]`` compare does not read, the labels and ``[ensemble] seed``; and the stores'
+N, box, taps, replicas and amplitudes). Different scenes are refused
+(:class:`SceneMismatch`, naming every difference) unless ``allow_different=True``, which
+compares them anyway and puts the differences in ``results["warnings"]`` and the report. :func:`write_comparison` writes JSON, Markdown, HTML and
 figures (overlaid histograms per amplitude, <phi>(A) of both engines).
 
 With snapshots (``<stem>.snapshots/`` beside each file, or given explicitly), the
@@ -35,10 +49,90 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-__all__ = ["EngineComparison", "write_comparison", "MeasureComparison"]
+__all__ = ["EngineComparison", "write_comparison", "MeasureComparison", "SceneMismatch", "scene_differences",
+           "NOT_PROTOCOL"]
 
 MEASURES = ("volume", "bulk_volume")
 SIGMA = 2.0  # means agree when |difference| <= SIGMA * combined standard error
+#: Scene tables and keys that are not the protocol of the ensembles being compared: labels,
+#: the engine-specific [lammps] table, the outputs [snapshots], the long trajectory (compare
+#: reads the ensembles only) and the seed (which beds: pairing is read from the seeds).
+NOT_PROTOCOL = ("name", "description", "lammps", "snapshots", "trajectory", "ensemble.seed")
+#: The Spearman trend claim holds from this rank correlation on (with p <= alpha).
+RHO_SAME_RANKING = 0.8
+
+
+class SceneMismatch(ValueError):
+    """The two stores hold different scenes (the message names every difference)."""
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _parse_scene(text: str):
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        return tomllib.loads(text)
+    except Exception:  # noqa: BLE001 - any parse failure: the scene cannot be compared
+        return None
+
+
+def _where(key: str) -> str:
+    table, _, name = key.rpartition(".")
+    return f"[{table}] {name}" if table else name
+
+
+def scene_differences(ra, rb) -> tuple[list[str], list[str]]:
+    """(differences, notes) between the protocols of two opened stores (analysis.store.Results).
+
+    Compared: every key of the stored scene texts except :data:`NOT_PROTOCOL`, then the
+    stores' N, box lengths, taps, replicas and amplitudes (the headers: what a store without
+    a TOML scene still says). Engine name and version are not compared: two engines' stores
+    differ there by design. A note says when a scene text is not TOML or holds no protocol
+    key (then the headers only are compared).
+    """
+    notes, diffs = [], []
+    def kept(key):
+        return not any(key == x or key.startswith(x + ".") for x in NOT_PROTOCOL)
+
+    parsed = [_parse_scene(r.scene_text) for r in (ra, rb)]
+    flat = [None if sc is None else {k: v for k, v in _flatten(sc).items() if kept(k)} for sc in parsed]
+    compared = set()
+    if not (flat[0] and flat[1]):
+        bad = [f"{r.path} ({'not TOML' if f is None else 'no protocol keys'})"
+               for r, f in zip((ra, rb), flat) if not f]
+        notes.append(f"scene text of {' and '.join(bad)}: compared on the stores' headers only")
+    else:
+        fa, fb = flat
+        for key in sorted(set(fa) | set(fb)):
+            if key in fa and key in fb:
+                compared.add(key)
+                if fa[key] != fb[key]:
+                    diffs.append(f"{_where(key)}: {fa[key]!r} vs {fb[key]!r}")
+            else:
+                diffs.append(f"{_where(key)}: {fa.get(key, '(absent)')!r} vs {fb.get(key, '(absent)')!r}"
+                             .replace("'(absent)'", "(absent)"))
+    header = (("system.n_particles", "N", ra.n_particles, rb.n_particles),
+              ("tapping.taps", "taps", ra.taps, rb.taps),
+              ("ensemble.replicas", "replicas", ra.replicas, rb.replicas),
+              ("tapping.amplitudes", "amplitudes", list(ra.amplitudes), list(rb.amplitudes)))
+    for key, name, va, vb in header:
+        if key not in compared and va != vb:
+            diffs.append(f"store {name}: {va!r} vs {vb!r}")
+    if not np.allclose(ra.box_lengths, rb.box_lengths):
+        diffs.append(f"store box lengths: {tuple(ra.box_lengths)} vs {tuple(rb.box_lengths)}")
+    return diffs, notes
 
 
 @dataclass
@@ -61,7 +155,10 @@ class MeasureComparison:
     relative_difference_phi: float
     phi_difference_sigma: float         # |<phi>_b - <phi>_a| / combined se
     ks_distance: float                  # final-tap ensembles
-    ks_eps_star: float
+    ks_eps_star: float                  # finite-sample critical distance at alpha (eps_star "exact")
+    ks_pvalue: float = math.nan         # scipy.stats.ks_2samp (exact up to 10000 samples)
+    ks_has_power: bool = True           # eps* <= NO_POWER_EPS: a pass means something
+    ks_detectable: float = math.nan     # true KS distance seen with 80 % power (Massey's bound)
     paired_n: int = 0
     paired_phi_difference: float = math.nan     # mean over replicas of (phi_b - phi_a)
     paired_phi_difference_se: float = math.nan
@@ -88,7 +185,7 @@ class EngineComparison:
     """Compare two results files; the constructor stores, :meth:`run` computes."""
 
     def __init__(self, a, b, *, tail: int | None = None, alpha: float = 0.01,
-                 labels: tuple[str, str] | None = None, snapshots="auto"):
+                 labels: tuple[str, str] | None = None, snapshots="auto", allow_different: bool = False):
         self.a_path, self.b_path = Path(a), Path(b)
         if snapshots == "auto":
             snapshots = tuple(p.with_name(p.stem + ".snapshots") for p in (self.a_path, self.b_path))
@@ -96,10 +193,11 @@ class EngineComparison:
         self.tail = tail
         self.alpha = alpha
         self.labels = labels
+        self.allow_different = bool(allow_different)
         self.results: dict = {}
 
     def run(self) -> EngineComparison:
-        from analysis.ks import eps_star, ks_distance
+        from analysis.ks import POWER, eps_star, ks_distance, ks_has_power
         from analysis.store import open_results
 
         ra, rb = open_results(self.a_path), open_results(self.b_path)
@@ -108,10 +206,14 @@ class EngineComparison:
                 what = ("a trajectory-only file" if r.taps < 1 else "no completed replica yet")
                 raise ValueError(f"{path} holds no ensemble to compare ({what}); compare needs the "
                                  "finished (or partly finished) ensembles of two `tapsuite run`s")
-        if ra.n_particles != rb.n_particles or not np.allclose(ra.box_lengths, rb.box_lengths):
-            raise ValueError(f"{self.a_path} and {self.b_path} hold different systems "
-                             f"(N {ra.n_particles} vs {rb.n_particles}, box {ra.box_lengths} "
-                             f"vs {rb.box_lengths})")
+        diffs, scene_notes = scene_differences(ra, rb)
+        warnings = []
+        if diffs and not self.allow_different:
+            raise SceneMismatch(f"{self.a_path} and {self.b_path} hold different scenes: "
+                                + "; ".join(diffs) + " (--allow-different compares them anyway)")
+        if diffs:
+            warnings.append(f"{self.a_path} and {self.b_path} hold different scenes, compared anyway "
+                            f"(--allow-different): " + "; ".join(diffs))
         labels = self.labels or (ra.engine, rb.engine if rb.engine != ra.engine else rb.engine + "-b")
         amps = sorted(set(ra.amplitudes) & set(rb.amplitudes))
         if not amps:
@@ -145,7 +247,9 @@ class EngineComparison:
                 fb = vb[db, taps]
                 fa, fb = fa[np.isfinite(fa)], fb[np.isfinite(fb)]
                 d = ks_distance(fa, fb) if len(fa) and len(fb) else math.nan
-                eps = float(eps_star(len(fa), len(fb), self.alpha)) if len(fa) and len(fb) else math.nan
+                eps = (float(eps_star(len(fa), len(fb), self.alpha, "exact")) if len(fa) and len(fb)
+                       else math.nan)
+                ks_p = float(stats.ks_2samp(fa, fb).pvalue) if len(fa) and len(fb) else math.nan
                 comb = math.hypot(spa, spb)
                 row = MeasureComparison(
                     amplitude=a, measure=m, n_a=na, n_b=nb, mean_volume_a=mva, se_volume_a=sva,
@@ -154,7 +258,10 @@ class EngineComparison:
                     relative_difference_volume=(mvb - mva) / mva,
                     relative_difference_phi=(mpb - mpa) / mpa,
                     phi_difference_sigma=abs(mpb - mpa) / comb if comb > 0 else math.nan,
-                    ks_distance=float(d), ks_eps_star=eps)
+                    ks_distance=float(d), ks_eps_star=eps, ks_pvalue=ks_p,
+                    ks_has_power=bool(ks_has_power(eps)) if math.isfinite(eps) else False,
+                    ks_detectable=(float(eps + stats.norm.ppf(POWER) * 0.5 * math.sqrt(1 / len(fa) + 1 / len(fb)))
+                                   if math.isfinite(eps) else math.nan))
                 if paired:
                     diff = qb[pair_b] - qa[pair_a]
                     md, sd, nd = _mean_se(diff)
@@ -164,10 +271,11 @@ class EngineComparison:
         verdicts, spearman = self._verdicts(rows, amps, labels, paired)
         structure = self._structure(amps, taps)
         for a, st in structure.items():
+            peaks_agree = bool(abs(st["first_peak_a"] - st["first_peak_b"]) <= 2 * st["bin_width"] + 1e-12)
             verdicts.append({
                 "claim": f"g(r) contact peaks of {labels[0]} and {labels[1]} coincide within two "
                          f"bins (A = {a:g}, {st['replicas']} replica pairs)",
-                "holds": bool(abs(st["first_peak_a"] - st["first_peak_b"]) <= 2 * st["bin_width"] + 1e-12),
+                "status": "holds" if peaks_agree else "fails", "holds": peaks_agree,
                 "detail": f"r = {st['first_peak_a']:.3f} vs {st['first_peak_b']:.3f}; "
                           f"max |phi_a(z) - phi_b(z)| = {st['phi_max_difference']:.3g}",
             })
@@ -177,6 +285,7 @@ class EngineComparison:
             "b": {"path": str(self.b_path), "engine": rb.engine, "engine_version": rb.engine_version,
                   "label": labels[1], "replicas": rb.replicas, "taps": rb.taps},
             "n_particles": ra.n_particles, "amplitudes": amps, "tail_taps": tail,
+            "scene_differences": diffs, "scene_notes": scene_notes, "warnings": warnings,
             "taps_compared": [first, taps], "paired": paired,
             "paired_replicas": len(common), "alpha": self.alpha,
             "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
@@ -188,45 +297,72 @@ class EngineComparison:
         return self
 
     def _verdicts(self, rows, amps, labels, paired):
+        from analysis.exact import spearman_exact
+        from analysis.ks import NO_POWER_EPS
+
         verdicts, spearman = [], {}
         la, lb = labels
+
+        def verdict(claim, status, detail):
+            return {"claim": claim, "status": status,
+                    "holds": None if status == "no power" else status == "holds", "detail": detail}
+
         for m in MEASURES:
             rs = [r for r in rows if r.measure == m]
             off = [r.amplitude for r in rs if not (r.phi_difference_sigma <= SIGMA)]
-            verdicts.append({
-                "claim": f"<phi>(A) of {la} and {lb} agree within {SIGMA:g} sigma ({m})",
-                "holds": not off,
-                "detail": ("at every amplitude" if not off else
-                           "not at A = " + ", ".join(f"{a:g}" for a in off)),
-            })
-            ks_off = [r.amplitude for r in rs if not (r.ks_distance <= r.ks_eps_star)]
-            verdicts.append({
-                "claim": f"final-tap {m} histograms of {la} and {lb} are compatible (KS, "
-                         f"{100 * (1 - self.alpha):g} %)",
-                "holds": not ks_off,
-                "detail": ("at every amplitude" if not ks_off else
-                           "not at A = " + ", ".join(f"{a:g}" for a in ks_off)),
-            })
+            verdicts.append(verdict(
+                f"<phi>(A) of {la} and {lb} agree within {SIGMA:g} sigma ({m})",
+                "fails" if off else "holds",
+                "at every amplitude" if not off else "not at A = " + ", ".join(f"{a:g}" for a in off)))
+            ks_off = [r.amplitude for r in rs if not (r.ks_pvalue > self.alpha)]
+            weak = [r for r in rs if not r.ks_has_power]
+            claim = (f"final-tap {m} histograms of {la} and {lb} are compatible (KS, "
+                     f"{100 * (1 - self.alpha):g} %)")
+            if ks_off:
+                status, detail = "fails", "not at A = " + ", ".join(f"{a:g}" for a in ks_off)
+            elif weak:
+                status = "no power"
+                groups: dict = {}
+                for r in weak:
+                    groups.setdefault((r.ks_eps_star, r.n_a, r.n_b), []).append(f"{r.amplitude:g}")
+                detail = (f"not rejected, but eps* > {NO_POWER_EPS:g} at A = "
+                          + "; ".join(f"{', '.join(a)} (eps* = {e:.2g} with n = {na} and {nb})"
+                                      for (e, na, nb), a in groups.items())
+                          + ": the test would pass distributions differing by half their probability")
+            else:
+                status = "holds"
+                detail = ("at every amplitude (largest eps* "
+                          f"{max(r.ks_eps_star for r in rs):.2g}; distances >= "
+                          f"{max(r.ks_detectable for r in rs):.2g} seen with 80 % power)")
+            verdicts.append(verdict(claim, status, detail))
             if len(amps) >= 3:
-                rho, p = stats.spearmanr([r.mean_phi_a for r in rs], [r.mean_phi_b for r in rs])
-                spearman[m] = {"rho": float(rho), "p": float(p)}
-                verdicts.append({
-                    "claim": f"the <phi>(A) trends of {la} and {lb} have the same ranking ({m})",
-                    "holds": bool(rho >= 0.8 - 1e-9),  # exact rho is a ratio of small integers
-                    "detail": f"Spearman rho = {rho:.3g} (p = {p:.2g})",
-                })
+                sp = spearman_exact([r.mean_phi_a for r in rs], [r.mean_phi_b for r in rs])
+                rho, p = sp.rho, sp.pvalue
+                spearman[m] = {"rho": rho, "p": p, "n": sp.n, "method": sp.method, "min_p": sp.min_pvalue}
+                said = f"Spearman rho = {rho:.3g} (exact p = {p:.2g}, {sp.method}, n = {sp.n})"
+                if not math.isfinite(rho):
+                    status, detail = "no power", f"{said}: rho is undefined (a constant trend)"
+                elif sp.min_pvalue > self.alpha:
+                    status = "no power"
+                    detail = (f"{said}: with {sp.n} amplitudes no ranking reaches p <= {self.alpha:g} "
+                              f"(smallest attainable p = {sp.min_pvalue:.2g})")
+                elif rho < RHO_SAME_RANKING - 1e-9:
+                    status, detail = "fails", said
+                elif p > self.alpha:
+                    status, detail = "no power", f"{said}: not significant at {self.alpha:g}"
+                else:
+                    status, detail = "holds", said
+                verdicts.append(verdict(
+                    f"the <phi>(A) trends of {la} and {lb} have the same ranking ({m})", status, detail))
             else:
                 spearman[m] = None
             if paired:
                 off = [r.amplitude for r in rs if not (abs(r.paired_phi_difference)
                                                        <= SIGMA * r.paired_phi_difference_se)]
-                verdicts.append({
-                    "claim": f"paired replicas (same beds): no mean phi difference beyond "
-                             f"{SIGMA:g} sigma ({m})",
-                    "holds": not off,
-                    "detail": ("at every amplitude" if not off else
-                               "not at A = " + ", ".join(f"{a:g}" for a in off)),
-                })
+                verdicts.append(verdict(
+                    f"paired replicas (same beds): no mean phi difference beyond {SIGMA:g} sigma ({m})",
+                    "fails" if off else "holds",
+                    "at every amplitude" if not off else "not at A = " + ", ".join(f"{a:g}" for a in off)))
         return verdicts, spearman
 
     def _structure(self, amps, tap: int) -> dict:
@@ -315,19 +451,30 @@ class EngineComparison:
 
 def _fmt(x) -> str:
     if isinstance(x, float):
-        return "nan" if not math.isfinite(x) else f"{x:.5g}"
+        return ("nan" if math.isnan(x) else str(x)) if not math.isfinite(x) else f"{x:.5g}"
     return str(x)
 
 
 _COLS = ("amplitude", "measure", "n_a", "n_b", "mean_phi_a", "se_phi_a", "mean_phi_b", "se_phi_b",
          "relative_difference_phi", "phi_difference_sigma", "relative_difference_volume",
-         "ks_distance", "ks_eps_star", "paired_phi_difference", "paired_phi_difference_se")
+         "ks_distance", "ks_eps_star", "ks_pvalue", "paired_phi_difference", "paired_phi_difference_se")
+
+
+def _status(v: dict) -> str:
+    """The verdict's word in the reports: holds, FAILS or NO POWER."""
+    st = v.get("status") or ("holds" if v["holds"] else "fails")
+    return "holds" if st == "holds" else st.upper()
 
 
 def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.01,
-                     snapshots="auto") -> dict:
-    """Compare results files ``a`` and ``b``; write comparison.{json,md,html} and figures."""
-    cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots).run()
+                     snapshots="auto", allow_different: bool = False) -> dict:
+    """Compare results files ``a`` and ``b``; write comparison.{json,md,html} and figures.
+
+    Stores of different scenes raise :class:`SceneMismatch` unless ``allow_different``
+    (then the differences are warnings in the returned dict and at the top of the reports).
+    """
+    cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots,
+                           allow_different=allow_different).run()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {}
@@ -366,8 +513,10 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
           f"- B: `{res['b']['path']}` ({res['b']['engine']} {res['b']['engine_version']}, "
           f"{res['b']['replicas']} replicas)",
           f"- taps averaged: {res['taps_compared'][0]}..{res['taps_compared'][1]}; "
-          f"paired beds: {'yes' if res['paired'] else 'no'}", "", "## Verdicts", ""]
-    md += [f"- **{'holds' if v['holds'] else 'FAILS'}**: {v['claim']} -- {v['detail']}"
+          f"paired beds: {'yes' if res['paired'] else 'no'}", ""]
+    md += [f"> **WARNING:** {w}" for w in res["warnings"]] + ([""] if res["warnings"] else [])
+    md += ["## Verdicts", ""]
+    md += [f"- **{_status(v)}**: {v['claim']} -- {v['detail']}"
            for v in res["verdicts"]]
     md += ["", "## Per amplitude", "", "| " + " | ".join(_COLS) + " |",
            "|" + "---|" * len(_COLS)]
@@ -378,8 +527,10 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
     h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{e(title)}</title>",
          "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td,th{padding:2px 6px;"
          "border-bottom:1px solid #ddd;font-size:90%}.ok{color:#070}.bad{color:#a00}</style>",
-         f"</head><body><h1>{e(title)}</h1><h2>Verdicts</h2><ul>"]
-    h += [f"<li class='{'ok' if v['holds'] else 'bad'}'><b>{'holds' if v['holds'] else 'FAILS'}</b>: "
+         f"</head><body><h1>{e(title)}</h1>"]
+    h += [f"<p class='bad'><b>WARNING</b>: {e(w)}</p>" for w in res["warnings"]]
+    h += ["<h2>Verdicts</h2><ul>"]
+    h += [f"<li class='{'ok' if v['holds'] else 'bad'}'><b>{_status(v)}</b>: "
           f"{e(v['claim'])} &mdash; {e(v['detail'])}</li>" for v in res["verdicts"]]
     h += ["</ul><h2>Per amplitude</h2><table><tr>" + "".join(f"<th>{c}</th>" for c in _COLS) + "</tr>"]
     h += ["<tr>" + "".join(f"<td>{e(_fmt(r[c]))}</td>" for c in _COLS) + "</tr>" for r in res["rows"]]

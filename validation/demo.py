@@ -4,7 +4,9 @@
 the first ``replicas`` replicas (the same prepared beds as the EDMD ensemble: same replica
 seeds) at ``amplitudes`` for ``taps`` taps through LAMMPS, and writes the engine-vs-engine
 report (:func:`validation.compare.write_comparison`) comparing them with the same
-replicas' first ``taps`` taps in the EDMD file. The demo scene needs no ``[lammps]``
+replicas' first ``taps`` taps in the EDMD file (the two stores hold different scenes by
+design, so the comparison runs with ``allow_different`` and its report lists the
+differences as a warning). The demo scene needs no ``[lammps]``
 table: without one the leg uses :data:`DEFAULT_LAMMPS` and, for a non-constant law, the
 law's high-speed e (``power``: e0; ``threshold``/``tc``: e) as LAMMPS's constant e.
 """
@@ -74,5 +76,10 @@ def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: in
     edmd_snaps = Path(edmd_results).with_name(Path(edmd_results).stem + ".snapshots")
     lammps_snaps = store.with_name(store.stem + ".snapshots")
     snapshots = (edmd_snaps, lammps_snaps) if edmd_snaps.is_dir() and lammps_snaps.is_dir() else None
-    return write_comparison(edmd_results, store, out / "comparison", tail=max(1, taps // 2),
-                            snapshots=snapshots)
+    # the leg is the EDMD scene cut down (fewer replicas, taps, amplitudes): the scenes differ by
+    # design, so the comparison is allowed and says so (a warning at the top of its report)
+    res = write_comparison(edmd_results, store, out / "comparison", tail=max(1, taps // 2),
+                           snapshots=snapshots, allow_different=True)
+    for w in res.get("warnings", ()):
+        log(f"tapsuite demo: LAMMPS leg: {w}")
+    return res
