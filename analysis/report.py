@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.convergence import Convergence
+from analysis.convergence import Convergence, equilibrium_steps_differ
 from analysis.edwards import EdwardsTest
 from analysis.ergodicity import Ergodicity
 from analysis.io import DataError, VolumeData, load_volumes
@@ -77,8 +77,13 @@ def _key(a) -> str:
 
 
 def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=None,
-            edwards_pairs=None, bins="fd", min_count=20):
-    """Run every analysis on loaded data; returns (summary dict, objects for the figures)."""
+            edwards_pairs=None, bins="fd", min_count=20, bootstrap=200):
+    """Run every analysis on loaded data; returns (summary dict, objects for the figures).
+
+    ``bootstrap``: resamples of the replica bootstrap of I(A) (0: none); each amplitude's
+    summary then has I_se, I_interval, ... and, from the second amplitude on,
+    ``I_vs_previous_amplitude`` (:func:`analysis.convergence.equilibrium_steps_differ`).
+    """
     notes = []
     conv = {}
     for a in data.amplitudes:
@@ -90,7 +95,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
             raise DataError(f"{data.source}: A={a:g} has only tap 0 (the prepared beds); the analysis "
                             "needs at least taps 0 and 1 (K + 1 taps for a convergence verdict)")
         c = Convergence(data.ensembles[a], K=K, alpha=alpha, c_method=c_method,
-                        n_particles=data.n_particles, amplitude=a).run().results
+                        n_particles=data.n_particles, amplitude=a, bootstrap=bootstrap).run().results
         conv[a] = c
         if c.n_dropped:
             notes.append(f"A={a:g}: {c.n_dropped} incomplete replica(s) dropped, {c.n_replicas} used")
@@ -154,7 +159,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "settings": {"K": K, "alpha": alpha, "c_method": c_method, "bins": bins, "min_count": min_count},
         "amplitudes": sorted(conv),
-        "convergence": {_key(a): c.summary() for a, c in conv.items()},
+        "convergence": {_key(a): c.summary() for a, c in conv.items()},  # + I_vs_previous_amplitude below
         "ergodicity": {_key(a): {**r.summary(), "burn_in": erg_settings[a]} for a, r in erg.items()},
         "edwards": [r.summary() for r in edw],
         "edwards_skipped": edw_skipped,
@@ -162,6 +167,14 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         "warnings": warnings,
         "settling": {_key(a): c for a, c in sorted(data.settling.items())},
     }
+    amps = sorted(conv)
+    for a0, a1 in zip(amps[:-1], amps[1:]):
+        if conv[a1].bootstrap is not None or conv[a0].bootstrap is not None:
+            try:
+                d = equilibrium_steps_differ(conv[a1], conv[a0], labels=(f"{a1:g}", f"{a0:g}"))
+            except ValueError:  # one of them has no bootstrap (over its budget): nothing to say
+                continue
+            summary["convergence"][_key(a1)]["I_vs_previous_amplitude"] = d
     return _clean(summary), {"conv": conv, "erg": erg, "edw": edw}
 
 
@@ -344,7 +357,8 @@ def write_figures(source, outdir, *, measure: str = "volume", n_particles: int |
 def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha: float = 0.01,
                  c_method: str = "paper", n_particles: int | None = None, trajectory_csv=None,
                  burn_in: int | None = None, edwards_pairs=None, bins="fd", min_count: int = 20,
-                 fig1_amplitude=None, histogram_taps=None, title: str | None = None) -> dict:
+                 fig1_amplitude=None, histogram_taps=None, title: str | None = None,
+                 bootstrap: int = 200) -> dict:
     """Analyse ``source`` (a path or a VolumeData) and write the report into ``outdir``.
 
     Writes report.html (figures embedded), report.md, summary.json, figN_*.png/svg.
@@ -354,7 +368,7 @@ def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha:
         source, measure=measure, trajectory_csv=trajectory_csv, n_particles=n_particles)
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    summary, objs = analyze(data, K=K, alpha=alpha, c_method=c_method, burn_in=burn_in,
+    summary, objs = analyze(data, K=K, alpha=alpha, c_method=c_method, burn_in=burn_in, bootstrap=bootstrap,
                             edwards_pairs=edwards_pairs, bins=bins, min_count=min_count)
     figs = _figures(data, objs, out, fig1_amplitude, histogram_taps)
     summary["figures"] = {name: {k: Path(p).name for k, p in d.items()} for name, d in figs.items()}
