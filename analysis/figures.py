@@ -739,7 +739,8 @@ def plot_ergodicity(erg_by_amplitude, *, ax=None):
     xs, ys = [], []
     for c, a in enumerate(keys):
         r = erg_by_amplitude[a]
-        ax.plot(r.n, r.D, "o-", ms=3.5, color=cmap(c % 10), label=f"{_amp(a)}: {r.verdict}")
+        ax.plot(r.n, r.D, "o-", ms=3.5, color=cmap(c % 10),
+                label=f"{_amp(a)}: {getattr(r, 'outcome', '') or r.verdict}")
         xs.append(r.n)
         ys.append(r.D)
         if not same_ens:  # eps*(n, n_ens) differs between amplitudes: one curve each

@@ -210,6 +210,8 @@ def _parser() -> argparse.ArgumentParser:
     folder_flags(c, "comparison")
     c.add_argument("--tail", type=int, default=None, help="compare the last TAIL taps (default: the module's)")
     c.add_argument("--alpha", type=float, default=0.01, help="KS significance level")
+    c.add_argument("--allow-different", action="store_true",
+                   help="compare stores of different scenes anyway (warns; by default they are refused)")
 
     w = sub.add_parser("sweep", help="speed/accuracy sweep of both engines on a (small) scene, validation.sweep")
     w.add_argument("scene", help="scene file (TOML); use a small ensemble")
@@ -468,7 +470,10 @@ def _cmd_compare(args, argv) -> int:
     log = _log(args.quiet)
     with StagedFolder(args.output, force=args.force, what="the comparison") as work:
         log(f"tapsuite: comparing {args.a} with {args.b} into {args.output}")
-        write_comparison(args.a, args.b, work, tail=args.tail, alpha=args.alpha)
+        res = write_comparison(args.a, args.b, work, tail=args.tail, alpha=args.alpha,
+                               allow_different=args.allow_different)
+    for w in res.get("warnings", ()):
+        print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     _final(f"tapsuite: comparison written to {args.output}")
     return EXIT_OK
 
