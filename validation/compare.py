@@ -28,8 +28,10 @@ tables except the engine-specific ``[lammps]``, the outputs ``[snapshots]``, the
 ``[trajectory]`` compare does not read, the labels and ``[ensemble] seed``; and the stores'
 N, box, taps, replicas and amplitudes). Different scenes are refused
 (:class:`SceneMismatch`, naming every difference) unless ``allow_different=True``, which
-compares them anyway and puts the differences in ``results["warnings"]`` and the report. :func:`write_comparison` writes JSON, Markdown, HTML and
-figures (overlaid histograms per amplitude, <phi>(A) of both engines).
+compares them anyway and puts the differences in ``results["warnings"]`` and the report.
+
+:func:`write_comparison` writes JSON, Markdown, HTML and figures (overlaid histograms per
+amplitude, <phi>(A) of both engines).
 
 With snapshots (``<stem>.snapshots/`` beside each file, or given explicitly), the
 structure of the final snapshot frames of the replicas both engines dumped, per amplitude:
@@ -103,6 +105,7 @@ def scene_differences(ra, rb) -> tuple[list[str], list[str]]:
     key (then the headers only are compared).
     """
     notes, diffs = [], []
+
     def kept(key):
         return not any(key == x or key.startswith(x + ".") for x in NOT_PROTOCOL)
 
@@ -115,14 +118,15 @@ def scene_differences(ra, rb) -> tuple[list[str], list[str]]:
         notes.append(f"scene text of {' and '.join(bad)}: compared on the stores' headers only")
     else:
         fa, fb = flat
+
+        def show(f, key):
+            return repr(f[key]) if key in f else "(absent)"
+
         for key in sorted(set(fa) | set(fb)):
             if key in fa and key in fb:
                 compared.add(key)
-                if fa[key] != fb[key]:
-                    diffs.append(f"{_where(key)}: {fa[key]!r} vs {fb[key]!r}")
-            else:
-                diffs.append(f"{_where(key)}: {fa.get(key, '(absent)')!r} vs {fb.get(key, '(absent)')!r}"
-                             .replace("'(absent)'", "(absent)"))
+            if key not in fa or key not in fb or fa[key] != fb[key]:
+                diffs.append(f"{_where(key)}: {show(fa, key)} vs {show(fb, key)}")
     header = (("system.n_particles", "N", ra.n_particles, rb.n_particles),
               ("tapping.taps", "taps", ra.taps, rb.taps),
               ("ensemble.replicas", "replicas", ra.replicas, rb.replicas),
@@ -250,6 +254,9 @@ class EngineComparison:
                 eps = (float(eps_star(len(fa), len(fb), self.alpha, "exact")) if len(fa) and len(fb)
                        else math.nan)
                 ks_p = float(stats.ks_2samp(fa, fb).pvalue) if len(fa) and len(fb) else math.nan
+                # the true distance seen with 80 % power (analysis.ks.detectable_distance, at this eps*)
+                detect = (eps + float(stats.norm.ppf(POWER)) * 0.5 * math.sqrt(1 / len(fa) + 1 / len(fb))
+                          if math.isfinite(eps) else math.nan)
                 comb = math.hypot(spa, spb)
                 row = MeasureComparison(
                     amplitude=a, measure=m, n_a=na, n_b=nb, mean_volume_a=mva, se_volume_a=sva,
@@ -259,9 +266,7 @@ class EngineComparison:
                     relative_difference_phi=(mpb - mpa) / mpa,
                     phi_difference_sigma=abs(mpb - mpa) / comb if comb > 0 else math.nan,
                     ks_distance=float(d), ks_eps_star=eps, ks_pvalue=ks_p,
-                    ks_has_power=bool(ks_has_power(eps)) if math.isfinite(eps) else False,
-                    ks_detectable=(float(eps + stats.norm.ppf(POWER) * 0.5 * math.sqrt(1 / len(fa) + 1 / len(fb)))
-                                   if math.isfinite(eps) else math.nan))
+                    ks_has_power=bool(math.isfinite(eps) and ks_has_power(eps)), ks_detectable=detect)
                 if paired:
                     diff = qb[pair_b] - qa[pair_a]
                     md, sd, nd = _mean_se(diff)
