@@ -28,6 +28,7 @@ import numpy as np
 from analysis.convergence import Convergence, equilibrium_steps_differ
 from analysis.edwards import EdwardsTest
 from analysis.ergodicity import Ergodicity
+from analysis.scope import run_scope
 from analysis.io import DataError, VolumeData, load_volumes, unsettled_warnings
 from analysis.render import (Cell, Section, Table, columns_table, error_key, figure, format_quantity,
                              format_value, kv_table, label, render, scene_view, verdict_class)
@@ -179,6 +180,10 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
             except ValueError:  # one of them has no bootstrap (over its budget): nothing to say
                 continue
             summary["convergence"][_key(a1)]["I_vs_previous_amplitude"] = d
+    # what the run is big enough to show (analysis.scope): stated at the top of the report
+    summary["scope"] = run_scope(summary)
+    summary["notes"] += [f"{x['figure']}: too small to show: {x['finding']}; to show it: {x['to_show']}"
+                         for x in summary["scope"] if not x["shown"]]
     return _clean(summary), {"conv": conv, "erg": erg, "edw": edw}
 
 

@@ -21,7 +21,36 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["run_demo", "find_scene"]
+__all__ = ["run_demo", "find_scene", "verdict_lines", "comparison_lines"]
+
+
+def verdict_lines(summary: dict) -> list[str]:
+    """The analysis summary's verdicts, one line each, with their errors and power."""
+    from analysis.render import format_value
+    from analysis.scope import scope_lines
+
+    lines = []
+    for a, c in summary.get("convergence", {}).items():
+        i = c.get("I")
+        i_txt = f"I = {i}" + (f" ± {format_value(c['I_se'])}" if c.get("I_se") is not None else "")
+        lines.append(f"A = {float(a):g}: <V> = {format_value(c.get('mean_volume'), c.get('mean_volume_se'))} a^3; "
+                     f"{c.get('verdict', '')}, {i_txt} taps (KS eps* = {c['eps_star']:.2g} with "
+                     f"{c['n_replicas']} replicas)")
+    for a, e in summary.get("ergodicity", {}).items():
+        lines.append(f"A = {float(a):g} trajectory: {e.get('verdict', '')}")
+    for e in summary.get("edwards", []):
+        lines.append(f"Edwards {e.get('amplitudes')}: {e.get('verdict', '')}")
+    return lines + scope_lines(summary.get("scope", []))
+
+
+def comparison_lines(res: dict) -> list[str]:
+    """The engine comparison's verdicts: counts, then each with its status."""
+    vs = res.get("verdicts", [])
+    status = [v.get("status") or ("holds" if v.get("holds") else "fails") for v in vs]
+    head = (f"LAMMPS leg against EDMD: {status.count('holds')} of {len(vs)} verdicts hold, "
+            f"{status.count('fails')} fail, {status.count('no power')} have no power at its size")
+    return [head] + [f"  {st.upper() if st != 'holds' else st}: {v['claim']} ({v['detail']})"
+                     for st, v in zip(status, vs)]
 
 
 def find_scene(name: str = "demo.toml") -> Path:
@@ -55,6 +84,7 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
     log(f"tapsuite demo: scene {scene.source} -> {out}/")
 
     outputs = {"results": str(results)}
+    findings: list[str] = []
     with make_executor(workers=workers) as ex:
         try:
             ens = run_ensemble(scene, results, executor=ex, resume=results.exists() and not force, force=force,
@@ -80,9 +110,10 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
         log(f"tapsuite demo: writing the analysis report to {report_dir}/")
         # the paper's K = 25 lags need more taps than a settled demo affords: half its taps
         k = max(1, min(25, scene.tapping.taps // 2))
-        write_report(results, report_dir, burn_in=scene.trajectory.burn_in if scene.trajectory else None, K=k,
-                     title=f"tapsuite demo: {scene.name or Path(scene.source).name} (K = {k})")
+        summary = write_report(results, report_dir, burn_in=scene.trajectory.burn_in if scene.trajectory else None,
+                               K=k, title=f"tapsuite demo: {scene.name or Path(scene.source).name} (K = {k})")
         outputs["report"] = str(report_dir)
+        findings += verdict_lines(summary)
 
     lammps_error = None
     if lammps:
@@ -100,9 +131,10 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
                     # 6 taps: a settled LAMMPS tap (at rest below the KE threshold) costs
                     # 80k-160k steps here, so the leg's size keeps the demo near 5 minutes;
                     # never more than the EDMD ensemble has to compare with (a smaller --scene)
-                    run_lammps_leg(scene, results, leg_dir, executor=ex, log=log,
-                                   taps=min(6, scene.tapping.taps),
-                                   replicas=min(4, scene.ensemble.replicas))
+                    leg = run_lammps_leg(scene, results, leg_dir, executor=ex, log=log,
+                                         taps=min(6, scene.tapping.taps),
+                                         replicas=min(4, scene.ensemble.replicas))
+                findings += comparison_lines(leg)
                 outputs["lammps"] = str(leg_dir / "lammps.h5")
                 outputs["comparison"] = str(leg_dir / "comparison")
             except Exception as exc:  # noqa: BLE001 - keep the EDMD outputs, report the failure
@@ -112,6 +144,9 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
     wall = time.perf_counter() - t0
     lines = [f"tapsuite demo finished in {wall:.0f} s ({executor}). Outputs:"]
     lines += [f"  {k:<10} {v}" for k, v in outputs.items()]
+    if findings:
+        lines += ["What it finds (each verdict with its power or error; the report says more):"]
+        lines += [f"  {x}" for x in findings]
     (out / "OUTPUTS.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), flush=True)
     outputs["wall_seconds"] = wall
