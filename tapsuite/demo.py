@@ -32,7 +32,7 @@ def verdict_lines(summary: dict) -> list[str]:
     lines = []
     for a, c in summary.get("convergence", {}).items():
         i = c.get("I")
-        i_txt = f"I = {i}" + (f" ± {format_value(c['I_se'])}" if c.get("I_se") is not None else "")
+        i_txt = f"I = {format_value(i, c['I_se'])}" if c.get("I_se") is not None else f"I = {i}"
         lines.append(f"A = {float(a):g}: <V> = {format_value(c.get('mean_volume'), c.get('mean_volume_se'))} a^3; "
                      f"{c.get('verdict', '')}, {i_txt} taps (KS eps* = {c['eps_star']:.2g} with "
                      f"{c['n_replicas']} replicas)")
@@ -49,8 +49,9 @@ def comparison_lines(res: dict) -> list[str]:
     status = [v.get("status") or ("holds" if v.get("holds") else "fails") for v in vs]
     head = (f"LAMMPS leg against EDMD: {status.count('holds')} of {len(vs)} verdicts hold, "
             f"{status.count('fails')} fail, {status.count('no power')} have no power at its size")
-    return [head] + [f"  {st.upper() if st != 'holds' else st}: {v['claim']} ({v['detail']})"
-                     for st, v in zip(status, vs)]
+    return ([head] + [f"  (setup differs: {w})" for w in res.get("warnings", [])]
+            + [f"  {st.upper() if st != 'holds' else st}: {v['claim']} ({v['detail']})"
+               for st, v in zip(status, vs)])
 
 
 def find_scene(name: str = "demo.toml") -> Path:
