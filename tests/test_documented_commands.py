@@ -162,7 +162,7 @@ def test_every_documented_command_runs_as_written(doc, tmp_path):
     pytest.importorskip("lammps")
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0") as cluster:
         ran, skipped = run_documented(doc, tmp_path, full=True, scheduler=cluster.scheduler_address)
     assert not skipped and ran
     assert (tmp_path / "demo_output" / "report" / "report.html").is_file()
