@@ -17,16 +17,12 @@ from analysis import figures as F
 from analysis.convergence import Convergence
 from analysis.edwards import EdwardsTest
 from analysis.ergodicity import Ergodicity, autocorrelation
+from tiny_scene import ar1
 
 UNIT = re.compile(r"\[[^\]]+\]\s*$")
 
 
-def _ar(rng, shape, phi):
-    z = np.empty(shape)
-    z[..., 0] = rng.normal(size=shape[:-1])
-    for t in range(1, shape[-1]):
-        z[..., t] = phi * z[..., t - 1] + np.sqrt(1 - phi * phi) * rng.normal(size=shape[:-1])
-    return z
+_ar = ar1
 
 
 def _ensemble(rng, R, T, base, amp, tau, drift=0.0, sd=6.0, phi=0.7):

@@ -14,17 +14,13 @@ from analysis.render import label
 from analysis.report import FIGURES, write_report
 from analysis.store import ResultsStore
 from report_browser import layout, screenshot
+from tiny_scene import ar1
 
 AMPS = [6.0, 7.5, 8.0]
 N = 1000
 
 
-def _ar(rng, shape, phi):
-    z = np.empty(shape)
-    z[..., 0] = rng.normal(size=shape[:-1])
-    for t in range(1, shape[-1]):
-        z[..., t] = phi * z[..., t - 1] + np.sqrt(1 - phi * phi) * rng.normal(size=shape[:-1])
-    return z
+_ar = ar1
 
 
 SCENE = """\

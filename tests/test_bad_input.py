@@ -18,22 +18,10 @@ from analysis.io import DataError, VolumeData, load_volumes
 from analysis.report import analyze
 from analysis.store import StoreError, open_results
 from tapsuite.cli import main
-from tiny_scene import TINY_PHYSICS
+from tiny_scene import cli_scene
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENE = """\
-name = "bad-input"
-[system]
-n_particles = 20
-phi_initial = 0.2
-""" + TINY_PHYSICS + """taps = 3
-[ensemble]
-replicas = 2
-seed = 5
-[trajectory]
-taps = 4
-chunk_taps = 4
-"""
+SCENE = cli_scene("bad-input")
 
 
 @pytest.fixture(scope="module")

@@ -14,21 +14,9 @@ import pytest
 from analysis.io import VolumeData
 from tapsuite.cli import main
 from tapsuite.folders import OutputLocationError, StagedFolder
-from tiny_scene import TINY_PHYSICS
+from tiny_scene import cli_scene
 
-SCENE = """\
-name = "outputs"
-[system]
-n_particles = 20
-phi_initial = 0.2
-""" + TINY_PHYSICS + """taps = 3
-[ensemble]
-replicas = 2
-seed = 5
-[trajectory]
-taps = 4
-chunk_taps = 4
-"""
+SCENE = cli_scene("outputs")
 
 
 def rc_err(capsys, *argv):

@@ -93,7 +93,7 @@ def test_liggghts_errors_are_surfaced_with_its_message(tmp_path):
     bad = tmp_path / "bad.data"
     bad.write_text("# not a bed\n\n2 atoms\n1 atom types\n\n0 2 xlo xhi\n0 2 ylo yhi\n0 2 zlo zhi\n\n"
                    "Atoms\n\n1 1 1 1.9 0.5 0.5 0.5\n")  # one atom of two
-    with pytest.raises(ValueError, match="bad.data: its header says 2 atoms"):
+    with pytest.raises(ValueError, match="bad.data: expected 2 atoms, found 1"):
         run_liggghts_taps(bad, 1.0, params=_params(), restitution=0.8, taps=1, interval=0.1)
     # a file LIGGGHTS itself refuses: its ERROR line is the message
     lost = write_data_file(tmp_path / "lost.data", np.array([[1.0, 1.0, 0.5]]), (2.0, 2.0))

@@ -35,6 +35,7 @@ import numpy as np
 
 from edmd.simulation import tap_velocity
 
+from .lammps_data import read_data_file
 from .lammps_engine import LammpsTapSeries, inputs_dir
 from .lammps_runtime import LammpsError
 from .lammps_scene import LammpsParams
@@ -103,33 +104,6 @@ def _read_dump(path: Path, n: int) -> tuple[np.ndarray, np.ndarray]:
     return rows[:, 1:4].copy(), rows[:, 4:7].copy()
 
 
-def _read_data(path: Path) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
-    """Positions, velocities (zeros without a Velocities section) and (Lx, Ly) of a bed's
-    data file (``validation.lammps_data.write_data_file``); a malformed file is a ValueError."""
-    lines = Path(path).read_text().splitlines()
-    try:
-        n = next(int(line.split()[0]) for line in lines if line.strip().endswith("atoms"))
-        box = []
-        for key in ("xlo xhi", "ylo yhi"):
-            lo, hi = next(line.split()[:2] for line in lines if line.strip().endswith(key))
-            box.append(float(hi) - float(lo))
-        start = next(i for i, line in enumerate(lines) if line.startswith("Atoms")) + 2
-        rows = np.array([line.split()[:7] for line in lines[start:start + n] if line.strip()], dtype=np.float64)
-    except (StopIteration, ValueError, IndexError) as exc:
-        raise ValueError(f"{path} is not a bed data file (atoms count, box and Atoms section: "
-                         f"validation.lammps_data.write_data_file): {exc or type(exc).__name__}") from None
-    if rows.shape != (n, 7):
-        raise ValueError(f"{path}: its header says {n} atoms, its Atoms section holds {len(rows)} "
-                         "lines of id type diameter density x y z")
-    rows = rows[np.argsort(rows[:, 0])]
-    v = np.zeros((n, 3))
-    at = next((i for i, line in enumerate(lines) if line.startswith("Velocities")), None)
-    if at is not None:
-        vel = np.array([line.split()[:4] for line in lines[at + 2:at + 2 + n]], dtype=np.float64)
-        v = vel[np.argsort(vel[:, 0])][:, 1:4]
-    return rows[:, 4:7].copy(), v, (box[0], box[1])
-
-
 def configuration_overlap(x: np.ndarray, box: tuple[float, float]) -> float:
     """Largest overlap (pair, with periodic x and y, or wall), diameters; negative: a gap."""
     from scipy.spatial import cKDTree
@@ -171,7 +145,8 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
     else:
         chunk = -(-interval_steps // every) * every  # the whole interval, a whole number of checks
     chunks = max(1, -(-interval_steps // chunk))
-    x0, v0, box = _read_data(data_file)
+    bed = read_data_file(data_file)  # the LAMMPS leg's reader: positions and velocities by atom ID
+    x0, v0, box = bed.positions, bed.velocities, bed.box[:2]
     n = len(x0)
 
     own = workdir is None
