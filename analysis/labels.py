@@ -67,6 +67,17 @@ LABELS: dict[str, str] = {
     "D_at_n_max": "D^A(n) at the largest n",
     "eps_star_at_n_max": "ε*(n) at the largest n",
     "power": "power of the test",
+    # --- ergodicity across replicas (analysis.replica_ergodicity.ReplicaErgodicity)
+    "replica_ergodicity.replicas": "replicas (trajectories)",
+    "replica_ergodicity.taps": "taps per replica after the burn-in",
+    "replica_ergodicity.tau_int": "pooled τ_int (taps)",
+    "replica_ergodicity.batches": "batches per replica",
+    "replica_ergodicity.batch_taps": "taps per batch",
+    "replica_ergodicity.f_statistic": "F (between / within)",
+    "replica_ergodicity.between_fraction": "spread of the replicas' averages (ensemble sd)",
+    "replica_ergodicity.detectable_fraction": "smallest spread detected at 80 % (ensemble sd)",
+    "replica_ergodicity.ensemble_sd": "ensemble standard deviation",
+    "replica_ergodicity.burn_in_from": "burn-in from",
     # --- Edwards (analysis.edwards.EdwardsResults.summary)
     "amplitudes": "amplitudes A",
     "slope": "slope of ln(ρ_A1/ρ_A2) against V",

@@ -28,6 +28,7 @@ import numpy as np
 from analysis.convergence import Convergence, equilibrium_steps_differ
 from analysis.edwards import EdwardsTest
 from analysis.ergodicity import Ergodicity
+from analysis.replica_ergodicity import replica_ergodicity
 from analysis.scope import run_scope
 from analysis.io import DataError, VolumeData, load_volumes, unsettled_warnings
 from analysis.render import (Cell, Section, Table, columns_table, error_key, figure, format_quantity,
@@ -140,6 +141,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
             erg_settings[a] = b
         except ValueError as exc:
             notes.append(f"ergodicity at A={a:g} skipped: {exc}")
+    rep = _replica_ergodicity(data, conv, alpha, notes)
     if edwards_pairs is None:
         amps = sorted(conv)
         edwards_pairs = list(zip(amps[:-1], amps[1:]))
@@ -166,6 +168,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         "amplitudes": sorted(conv),
         "convergence": {_key(a): c.summary() for a, c in conv.items()},  # + I_vs_previous_amplitude below
         "ergodicity": {_key(a): {**r.summary(), "burn_in": erg_settings[a]} for a, r in erg.items()},
+        "replica_ergodicity": rep,
         "edwards": [r.summary() for r in edw],
         "edwards_skipped": edw_skipped,
         "notes": notes,
@@ -185,6 +188,28 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
     summary["notes"] += [f"{x['figure']}: too small to show: {x['finding']}; to show it: {x['to_show']}"
                          for x in summary["scope"] if not x["shown"]]
     return _clean(summary), {"conv": conv, "erg": erg, "edw": edw}
+
+
+def _replica_ergodicity(data, conv, alpha, notes) -> dict:
+    """Per amplitude, the continued replicas as trajectories (analysis.replica_ergodicity),
+    from tap I(A) + 1 on (past the equilibrium step), or from the middle tap when the ensemble
+    has not converged (a transient common to all replicas then only makes the test conservative)."""
+    out = {}
+    for a, c in sorted(conv.items()):
+        e = np.asarray(data.ensembles[a], dtype=np.float64)
+        e = e[np.isfinite(e).all(axis=1)]
+        taps = e.shape[1] - 1
+        if c.converged:
+            b, origin = c.I + 1, "I(A) + 1"
+        else:
+            b, origin = (taps + 1) // 2, "half the taps (the ensemble has not converged)"
+        try:
+            res = replica_ergodicity(e, burn_in=b, alpha=alpha, amplitude=a)
+        except ValueError as exc:
+            notes.append(f"ergodicity across replicas at A={a:g} skipped: {exc}")
+            continue
+        out[_key(a)] = {**res.to_dict(), "burn_in_from": origin}
+    return out
 
 
 def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None) -> dict:
@@ -230,7 +255,15 @@ PROSE = {
         "Under Edwards' canonical assumption ln(ρ_A1/ρ_A2) = (1/X_A2 − 1/X_A1) V + const over the "
         "volumes both invariant histograms cover: the slope is the difference of the inverse "
         "compactivities; a significant curvature or a failed χ² rejects the linear form."),
-    "no_ergodicity": "No long trajectory in the data: ergodicity not tested.",
+    "no_ergodicity": "No long trajectory in the data: ergodicity not tested by trajectory.",
+    "replica_ergodicity": (
+        "The ensemble's replicas, past their equilibrium step, are trajectories too: if the "
+        "dynamics are ergodic their time averages agree within what their own autocorrelation "
+        "allows. Each replica's series is cut into batches of at least 10 τ_int and a one-way "
+        "ANOVA compares the batch means between and within replicas (F); the spread of the "
+        "replicas' averages is given in ensemble standard deviations, with the smallest spread "
+        "the test detects with 80 % probability. It compares means only: replicas whose "
+        "histograms differ in shape but not in mean pass it."),
     "no_edwards": "No Edwards test (fewer than two amplitudes with an ensemble).",
 }
 
@@ -244,7 +277,7 @@ def _amp_head(a) -> str:
 def _overview(summary) -> Table:
     """One row per amplitude: the verdicts and the means a referee reads first."""
     settling = summary.get("settling") or {}
-    cols = ["A", "I(A)", "⟨V⟩", "⟨φ⟩", "ergodicity", label("ergodicity_gap")]
+    cols = ["A", "I(A)", "⟨V⟩", "⟨φ⟩", "ergodicity", label("ergodicity_gap"), "ergodicity across replicas"]
     if settling:
         cols.append("measured unsettled")
     rows = []
@@ -263,6 +296,9 @@ def _overview(summary) -> Table:
                     Cell(format_value(e["ergodicity_gap"], e[gap_err] if gap_err else None), "num")]
         else:
             row += [Cell("no trajectory", "text"), Cell("—", "num")]
+        r = (summary.get("replica_ergodicity") or {}).get(_key(a))
+        short = r["verdict"].split(":")[0] if r else "—"   # the whole verdict is in its section
+        row.append(Cell(short, verdict_class(short) or "text"))
         if settling:
             st = settling.get(_key(a))
             row.append(Cell(f"{st['unsettled']} of {st['measured']}" if st else "—",
@@ -303,6 +339,11 @@ def _view(summary, figs: dict, title: str) -> dict:
                          context="ergodicity", corner="quantity", order=("verdict", "ergodicity_gap"),
                          id="ergodicity-results")
            if summary["ergodicity"] else None)
+    rep = (columns_table({_amp_head(float(k)): e for k, e in summary["replica_ergodicity"].items()},
+                         context="replica_ergodicity", corner="quantity",
+                         order=("verdict", "between_fraction", "detectable_fraction", "p_value"),
+                         id="replica-ergodicity-results")
+           if summary.get("replica_ergodicity") else None)
     edw = (columns_table({f"A = {format_value(e['amplitudes'][0])} / {format_value(e['amplitudes'][1])}": e
                           for e in summary["edwards"]}, context="edwards", skip=("amplitudes",),
                          corner="quantity", order=("verdict", "slope"), id="edwards-results")
@@ -339,6 +380,9 @@ def _view(summary, figs: dict, title: str) -> dict:
         Section(conv.id, "Results per amplitude")]
     if erg:
         sections["ergodicity"].children = figs_of("fig4_ergodicity") + [Section(erg.id, "Results per amplitude")]
+    if rep:
+        sections["ergodicity"].children = sections["ergodicity"].children + [
+            Section(rep.id, "Across the ensemble's replicas")]
     sections["edwards"].children = figs_of("fig5_edwards") + (
         [Section(edw.id, "Results per pair")] if edw else []) + (
         [Section("edwards-skipped", "Pairs not tested")] if skipped else [])
@@ -353,7 +397,7 @@ def _view(summary, figs: dict, title: str) -> dict:
     return dict(title=title, subtitle=subtitle, warnings=summary["warnings"], notes=summary["notes"],
                 contents=contents, sec=sections, overview=_overview(summary),
                 edwards_overview=_edwards_overview(summary), scene=scene, data_tables=data_tables,
-                settling=settle, conv_table=conv, erg_table=erg, edw_table=edw, edw_skipped=skipped,
+                settling=settle, conv_table=conv, erg_table=erg, rep_table=rep, edw_table=edw, edw_skipped=skipped,
                 figs=figures, fignum=numbers, prose=PROSE,
                 footer=f"tapsuite analysis report · {src} · {summary['created']} · the numbers in full "
                        "precision are in summary.json beside this file")

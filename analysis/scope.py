@@ -76,9 +76,21 @@ def run_scope(summary: dict) -> list[dict]:
                                    f"{e.get('n_ensemble', '?')} replicas)",
                         "to_show": "" if shown else ("; ".join(needs) or "more uncorrelated values and replicas")
                         + " (the reproduction asks ~1000 values per amplitude)"})
-    else:
-        out.append({"figure": "Fig. 4 (ergodicity)", "shown": False, "finding": "no long trajectory in the data",
-                    "to_show": "a trajectory per amplitude (`tapsuite trajectory`), ~1000 uncorrelated values"})
+    rep = summary.get("replica_ergodicity", {})
+    decided = {a: r for a, r in rep.items() if not str(r.get("verdict", "")).startswith("cannot tell")}
+    for a, r in decided.items():
+        out.append({"figure": f"Fig. 4 across replicas (A = {float(a):g})", "shown": True,
+                    "finding": str(r["verdict"]).split(":")[0] + f" ({r['replicas']} replicas x {r['taps']} taps)",
+                    "to_show": ""})
+    if not erg and not decided:
+        longest = max((r.get("taps", 0) for r in rep.values()), default=0)
+        out.append({"figure": "Fig. 4 (ergodicity)", "shown": False,
+                    "finding": "no long trajectory in the data"
+                               + (f", and {longest} taps per replica after the burn-in are too few for the test "
+                                  "across replicas" if rep else ""),
+                    "to_show": "a trajectory per amplitude (`tapsuite trajectory`), ~1000 uncorrelated values; or "
+                               "the ensemble's replicas tapped >= 40 autocorrelation times past I(A) "
+                               "(analysis.replica_ergodicity)"})
     edw, skipped = summary.get("edwards", []), summary.get("edwards_skipped", [])
     min_count = int(summary.get("settings", {}).get("min_count", 20))
     if edw:
