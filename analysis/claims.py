@@ -1,0 +1,269 @@
+"""The paper's five results, judged from a report's numbers: holds, fails, or cannot be decided.
+
+Paillusson & Frenkel's claims (Figs. 1-5) as tests on the summary that
+:func:`analysis.report.analyze` returns (and the volumes it was computed from). Each
+:class:`Claim` carries the paper's number, ours with its error or the test's power, a
+verdict, and, when the data cannot decide, what size would. Verdict words:
+
+* **holds**: the data show the paper's effect beyond its error;
+* **fails**: the data show the opposite, or its absence where the test had the power to see it;
+* **cannot be decided at this size**: neither; ``to_decide`` says what would decide it.
+
+A run at another bed size maps the paper's amplitudes onto its own by a factor
+(``amplitude_factor``: the reproduction's N = 250 uses A' = 0.80 A, studies/reproduction);
+an amplitude the run does not have makes its claims "not run".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from analysis.exact import spearman_exact
+
+HOLDS, FAILS, UNDECIDED, NOT_RUN = "holds", "fails", "cannot be decided at this size", "not run"
+#: The paper's amplitudes of each claim.
+FIG1_AMPLITUDE = 6.0
+I_RISE, I_FALL = (6.0, 7.5), (7.5, 8.0)
+NONERGODIC, ERGODIC = (4.5, 6.5, 7.5), (7.9, 8.0)
+I_PAPER = {7.5: 164}
+#: Two-sided z for "beyond the error" (95 %), and the narrowing bootstrap's resamples and seed.
+Z = 1.96
+BOOTSTRAP, SEED = 1000, 20120601
+
+
+@dataclass
+class Claim:
+    id: str
+    claim: str
+    paper: str
+    ours: str
+    verdict: str
+    to_decide: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _key(a: float) -> str:
+    return repr(float(a))
+
+
+class _Map:
+    """The paper's amplitude -> the run's, by the factor, matched to 1e-6 relative."""
+
+    def __init__(self, amplitudes, factor: float):
+        self.amps = [float(a) for a in amplitudes]
+        self.factor = float(factor)
+
+    def __call__(self, paper_a: float) -> float | None:
+        want = self.factor * paper_a
+        hit = [a for a in self.amps if math.isclose(a, want, rel_tol=1e-6, abs_tol=1e-9)]
+        return hit[0] if hit else None
+
+    def label(self, paper_a: float) -> str:
+        a = self(paper_a)
+        return f"A = {paper_a:g}" if self.factor == 1 else f"A = {paper_a:g} (here {a if a is not None else self.factor * paper_a:g})"
+
+
+def _fmt(x, se=None) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    if se is None or not math.isfinite(se) or se <= 0:
+        return f"{x:.4g}"
+    digits = max(0, -int(math.floor(math.log10(se))) + 1)
+    return f"{x:.{digits}f} ± {se:.{digits}f}"
+
+
+def _replicas_to_tell(n: int, effect: float, se: float) -> int | None:
+    """Replicas at which an effect of this size lies Z errors from 0, errors ~ 1/sqrt(n)."""
+    if not (math.isfinite(effect) and math.isfinite(se)) or effect == 0 or se <= 0:
+        return None
+    return int(math.ceil(n * (Z * se / abs(effect)) ** 2))
+
+
+def narrowing(ensemble, invariant_tap: int, *, seed: int = SEED, resamples: int = BOOTSTRAP):
+    """sd of the invariant tap's volumes over the prepared beds' (tap 0), with a paired
+    replica-bootstrap standard error: (ratio, se, n)."""
+    e = np.asarray(ensemble, dtype=np.float64)
+    e = e[np.isfinite(e).all(axis=1)]
+    x0, x1 = e[:, 0], e[:, invariant_tap]
+    ratio = float(np.std(x1, ddof=1) / np.std(x0, ddof=1))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(x0), size=(resamples, len(x0)))
+    boot = np.std(x1[idx], axis=1, ddof=1) / np.std(x0[idx], axis=1, ddof=1)
+    return ratio, float(np.std(boot, ddof=1)), len(x0)
+
+
+def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> list[Claim]:
+    """The claims, judged on a report summary and its ensembles ({A: replicas x taps})."""
+    conv, rep, erg = summary["convergence"], summary.get("replica_ergodicity") or {}, summary.get("ergodicity") or {}
+    m = _Map(summary["amplitudes"], amplitude_factor)
+    out: list[Claim] = []
+
+    # --- 1. narrowing to an invariant shape at A = 6
+    a = m(FIG1_AMPLITUDE)
+    if a is None:
+        out.append(Claim("1", "histograms narrow from rho_0 and reach an invariant shape", "Fig. 1 (A = 6)",
+                         "", NOT_RUN))
+    else:
+        c = conv[_key(a)]
+        ratio, se, n = narrowing(ensembles[a], int(c["invariant_tap"]))
+        ours = (f"sd(invariant) / sd(rho_0) = {_fmt(ratio, se)} ({n} replicas, tap {c['invariant_tap']}); "
+                f"invariant: {c['verdict'] or ('converged' if c['converged'] else 'never converges')}")
+        if ratio + Z * se < 1 and c["converged"]:
+            v, need = HOLDS, ""
+        elif ratio - Z * se > 1 or c["verdict"] == "never converges":
+            v, need = FAILS, ""
+        else:
+            v = UNDECIDED
+            k = _replicas_to_tell(n, 1 - ratio, se)
+            need = "; ".join(x for x in (
+                f"~{k} replicas to tell the narrowing" if k and ratio + Z * se >= 1 else "",
+                f"the convergence test: {c.get('reason') or c['verdict']}" if not c["converged"] else "") if x)
+        out.append(Claim("1", "histograms narrow from rho_0 and reach an invariant shape",
+                         f"Fig. 1 ({m.label(FIG1_AMPLITUDE)})", ours, v, need))
+
+    # --- 2. the k = 1 test passes early, I(A) is much later
+    rows, verdicts, needs = [], [], []
+    for pa in sorted({I_RISE[0], I_RISE[1], I_FALL[1]}):
+        a = m(pa)
+        if a is None:
+            continue
+        c = conv[_key(a)]
+        k1, i, ise = c.get("first_k1_below"), c.get("I"), c.get("I_se")
+        rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)}")
+        if c["converged"] and k1 is not None and ise is not None:
+            gap = i - k1
+            verdicts.append(HOLDS if gap > Z * ise and gap > 1 else FAILS if gap <= 1 else UNDECIDED)
+        else:
+            verdicts.append(UNDECIDED)
+            needs.append(f"{m.label(pa)}: {c.get('reason') or c['verdict']}")
+    v = (NOT_RUN if not rows else HOLDS if verdicts and all(x == HOLDS for x in verdicts)
+         else FAILS if FAILS in verdicts else UNDECIDED)
+    out.append(Claim("2", "D[rho_i, rho_i+1] falls below eps* early, yet I(A) is much later",
+                     f"I(7.5) = {I_PAPER[7.5]}", "; ".join(rows), v, "; ".join(needs)))
+
+    # --- 3a. <V> grows with A
+    amps = sorted(float(x) for x in summary["amplitudes"])
+    vols = [conv[_key(x)]["mean_volume"] for x in amps]
+    ses = [conv[_key(x)]["mean_volume_se"] for x in amps]
+    if len(amps) >= 3:
+        sp = spearman_exact(amps, vols)
+        steps = [(vols[i + 1] - vols[i]) / math.hypot(ses[i], ses[i + 1]) for i in range(len(amps) - 1)]
+        ours = (f"Spearman rho = {sp.rho:.2f}, exact p = {sp.pvalue:.2g} ({len(amps)} amplitudes); "
+                f"neighbour steps in errors: {', '.join(f'{z:+.1f}' for z in steps)}")
+        alpha = summary["settings"]["alpha"]
+        if sp.pvalue < alpha:
+            v = HOLDS if sp.rho > 0 else FAILS
+            need = ""
+        else:
+            v = UNDECIDED
+            need = (f"more amplitudes (the exact p of {len(amps)} cannot go below {sp.min_pvalue:.2g})"
+                    if sp.min_pvalue >= alpha else "smaller errors on <V>")
+    else:
+        ours, v, need = f"{len(amps)} amplitudes", UNDECIDED, "at least 3 amplitudes"
+    out.append(Claim("3a", "<V> grows with A", "Fig. 3", ours, v, need))
+
+    # --- 3b. I(A) non-monotonic: rises 6 -> 7.5, falls 7.5 -> 8
+    def step(p1, p2):
+        a1, a2 = m(p1), m(p2)
+        if a1 is None or a2 is None:
+            return None, f"{p1:g} -> {p2:g}: not run"
+        c1, c2 = conv[_key(a1)], conv[_key(a2)]
+        if not (c1["converged"] and c2["converged"]) or c1.get("I_se") is None or c2.get("I_se") is None:
+            return None, f"I({p1:g}) = {_fmt(c1.get('I'), c1.get('I_se'))}, I({p2:g}) = {_fmt(c2.get('I'), c2.get('I_se'))}"
+        d, se = c2["I"] - c1["I"], math.hypot(c1["I_se"], c2["I_se"])
+        return (d, se), f"I({p2:g}) - I({p1:g}) = {_fmt(float(d), se)}"
+    rise, rtext = step(*I_RISE)
+    fall, ftext = step(*I_FALL)
+    if (rise is None and rtext.endswith("not run")) or (fall is None and ftext.endswith("not run")):
+        v, need = NOT_RUN, ""
+    elif rise is None or fall is None:
+        v, need = UNDECIDED, "an equilibrium step with a bootstrap error at each of the three amplitudes"
+    else:
+        up, down = rise[0] > Z * rise[1], fall[0] < -Z * fall[1]
+        if up and down:
+            v, need = HOLDS, ""
+        elif rise[0] < -Z * rise[1] or fall[0] > Z * fall[1]:
+            v, need = FAILS, ""
+        else:
+            v = UNDECIDED
+            n = int(conv[_key(m(I_RISE[1]))]["n_replicas"])
+            ks = [k for k in (_replicas_to_tell(n, *rise) if not up else None,
+                              _replicas_to_tell(n, *fall) if not down else None) if k]
+            need = f"~{max(ks)} replicas" if ks else "a larger difference of I"
+    out.append(Claim("3b", "I(A) rises from 6.0 to 7.5 and falls from 7.5 to 8.0", "Fig. 3",
+                     f"{rtext}; {ftext}", v, need))
+
+    # --- 4. ergodicity: nonergodic at 4.5, 6.5, 7.5 (gap growing as A falls); ergodic at 7.9, 8
+    def erg_of(pa):
+        a = m(pa)
+        if a is None:
+            return None
+        return erg.get(_key(a)) or rep.get(_key(a))
+
+    def word(e):
+        t = str(e.get("outcome") or e.get("verdict", ""))
+        return "nonergodic" if t.startswith("nonergodic") else "ergodic" if t.startswith("consistent") else "undecided"
+
+    res = {pa: erg_of(pa) for pa in NONERGODIC + ERGODIC}
+    txt = {pa: (str(e.get("verdict")).split(": could")[0] if e else "not run") for pa, e in res.items()}
+    words = {pa: word(e) if e else None for pa, e in res.items()}
+    spreads = {pa: e.get("between_fraction") for pa, e in res.items() if e and "between_fraction" in e}
+    ours = "; ".join(f"{m.label(pa)}: {txt[pa]}" for pa in NONERGODIC)
+    ws = [words[pa] for pa in NONERGODIC]
+    if None in ws:
+        v4a, need4a = NOT_RUN, ""
+    elif all(w == "nonergodic" for w in ws):
+        grows = all(spreads.get(x, 0) >= spreads.get(y, 0) for x, y in zip(NONERGODIC[:-1], NONERGODIC[1:]))
+        v4a, need4a = HOLDS if grows else UNDECIDED, "" if grows else "the spread does not grow as A falls"
+    elif any(w == "ergodic" for w in ws):
+        v4a, need4a = FAILS, ""
+    else:
+        v4a = UNDECIDED
+        need4a = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC if words[pa] == "undecided")
+    out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5, the gap growing as A falls",
+                     "Fig. 4", ours, v4a, need4a))
+    ws = [words[pa] for pa in ERGODIC]
+    ours = "; ".join(f"{m.label(pa)}: {txt[pa]}" for pa in ERGODIC)
+    if None in ws:
+        v4b, need4b = NOT_RUN, ""
+    elif all(w == "ergodic" for w in ws):
+        v4b, need4b = HOLDS, ""
+    elif any(w == "nonergodic" for w in ws):
+        v4b, need4b = FAILS, ""
+    else:
+        v4b = UNDECIDED
+        need4b = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in ERGODIC if words[pa] == "undecided")
+    out.append(Claim("4b", "consistent with ergodic at A = 7.9 and 8.0", "Fig. 4", ours, v4b, need4b))
+
+    # --- 5. Edwards: the log ratio is linear only locally
+    edw, skipped = summary.get("edwards") or [], summary.get("edwards_skipped") or []
+    if edw:
+        parts = []
+        for e in edw:
+            tails = ", ".join(f"{k.replace('_', ' ')} {t['direction']} (z = {t['z']:+.1f})"
+                              for k, t in (e.get("tails") or {}).items() if t.get("fails"))
+            parts.append(f"{e['amplitudes'][0]:g}/{e['amplitudes'][1]:g}: {e['verdict']}"
+                         + (f" ({tails})" if tails else ""))
+        nonlinear = any(e["verdict"] == "nonlinear" for e in edw)
+        v5 = HOLDS if nonlinear else UNDECIDED
+        need5 = "" if nonlinear else "linear within the errors, which at this size cannot exclude the paper's curvature (5000-10000 replicas per amplitude)"
+        ours5 = "; ".join(parts)
+    else:
+        v5, ours5 = UNDECIDED, f"no pair testable ({len(skipped)} skipped: too few counts in the overlap)"
+        need5 = "5000-10000 replicas per amplitude for the curvature"
+    out.append(Claim("5", "the log ratio of neighbouring invariant histograms is linear only locally",
+                     "Fig. 5", ours5, v5, need5))
+    return out
+
+
+def claims_markdown(claims: list[Claim]) -> str:
+    """The README table: claim, the paper's number, ours, verdict, what would decide it."""
+    lines = ["| # | claim | paper | ours (error or power) | verdict | to decide it |", "|---|---|---|---|---|---|"]
+    for c in claims:
+        cells = [c.id, c.claim, c.paper, c.ours, f"**{c.verdict}**", c.to_decide]
+        lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,47 @@
+"""The verdicts table of studies/reproduction/README.md, from the committed stores and reports.
+
+    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250
+    python studies/reproduction/claims.py            # writes claims-n250.md/.json, updates README
+
+Each store's claims are judged by analysis.claims on its report's summary.json and its
+volumes; N = 250 maps the paper's amplitudes by A' = 0.80 A (README, Design), N = 1000 is
+the paper's own. The README's table between its two markers is replaced; nothing else.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from analysis.claims import claims_markdown, judge
+from analysis.io import load_volumes
+
+HERE = Path(__file__).resolve().parent
+RUNS = {"n250": 0.80, "n1000": 1.0}
+BEGIN, END = "<!-- claims:begin -->", "<!-- claims:end -->"
+
+
+def main() -> None:
+    blocks = []
+    for name, factor in RUNS.items():
+        store, summary = HERE / f"{name}.h5", HERE / f"report-{name}" / "summary.json"
+        if not (store.exists() and summary.exists()):
+            blocks.append(f"**{name}**: no store or report yet.")
+            continue
+        s = json.loads(summary.read_text())
+        data = load_volumes(store)
+        claims = judge(s, data.ensembles, amplitude_factor=factor)
+        table = claims_markdown(claims)
+        (HERE / f"claims-{name}.md").write_text(table + "\n")
+        (HERE / f"claims-{name}.json").write_text(json.dumps([c.to_dict() for c in claims], indent=1) + "\n")
+        done = {float(k): v["n_replicas"] for k, v in s["convergence"].items()}
+        blocks.append(f"**{name}** (amplitude factor {factor:g}; replicas used per amplitude: "
+                      + ", ".join(f"{a:g}: {n}" for a, n in sorted(done.items())) + ")\n\n" + table)
+    readme = HERE / "README.md"
+    text = readme.read_text()
+    i, j = text.index(BEGIN) + len(BEGIN), text.index(END)
+    readme.write_text(text[:i] + "\n" + "\n\n".join(blocks) + "\n" + text[j:])
+    print("\n\n".join(blocks))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""The paper's claims judged from a summary: each verdict reached when the numbers say so,
+the sizes that would decide, the amplitude map, and the real summary's keys."""
+import copy
+
+import numpy as np
+import pytest
+
+from analysis.claims import FAILS, HOLDS, NOT_RUN, UNDECIDED, claims_markdown, judge
+from analysis.io import VolumeData
+from analysis.report import analyze
+from tiny_scene import ar1
+
+PAPER = [4.5, 6.0, 6.5, 7.5, 7.9, 8.0]
+I = {4.5: 40, 6.0: 50, 6.5: 70, 7.5: 164, 7.9: 120, 8.0: 80}
+
+
+def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinear", volume_slope=1.0):
+    amps = [factor * a for a in PAPER]
+    conv = {repr(float(factor * a)): {
+        "converged": True, "verdict": "converged", "I": I[a], "I_se": i_se, "first_k1_below": 3,
+        "invariant_tap": 240, "n_replicas": 200, "mean_volume": 800 + volume_slope * a, "mean_volume_se": 0.1}
+        for a in PAPER}
+    rep = {}
+    for a, s in zip((4.5, 6.5, 7.5), rep_spread):
+        rep[repr(float(factor * a))] = {"verdict": f"nonergodic: the replicas' averages differ (F = 9, p = 1e-9); "
+                                                   f"their spread is {s} ensemble sd", "between_fraction": s}
+    for a in (6.0, 7.9, 8.0):
+        rep[repr(float(factor * a))] = {"verdict": "consistent with ergodic (p = 0.4): could detect replica "
+                                                   "averages spread by >= 0.08 ensemble sd", "between_fraction": 0.01}
+    edw = [{"amplitudes": [factor * 6.0, factor * 6.5], "verdict": edwards,
+            "tails": {"high_volume": {"fails": edwards == "nonlinear", "direction": "above the line", "z": 4.0}}}]
+    return {"amplitudes": amps, "convergence": conv, "replica_ergodicity": rep, "ergodicity": {},
+            "edwards": edw, "edwards_skipped": [], "settings": {"alpha": 0.01}}
+
+
+def _ensembles(factor=1.0, narrow=True, seed=0, r=200):
+    rng = np.random.default_rng(seed)
+    out = {}
+    for a in PAPER:
+        e = 800 + rng.normal(size=(r, 251))
+        e[:, 0] = 800 + (2.0 if narrow else 0.7) * rng.normal(size=r)
+        out[factor * a] = e
+    return out
+
+
+def _verdicts(claims):
+    return {c.id: c.verdict for c in claims}
+
+
+def test_the_paper_s_numbers_make_every_claim_hold():
+    v = _verdicts(judge(_summary(), _ensembles()))
+    assert v == {"1": HOLDS, "2": HOLDS, "3a": HOLDS, "3b": HOLDS, "4a": HOLDS, "4b": HOLDS, "5": HOLDS}
+
+
+def test_the_opposite_numbers_make_them_fail():
+    s = _summary(volume_slope=-1.0, rep_spread=(0.3, 0.4, 0.5))
+    s["convergence"][repr(8.0)]["I"] = 300                   # I keeps rising from 7.5 to 8
+    s["replica_ergodicity"][repr(7.9)]["verdict"] = "nonergodic: ..."
+    s["replica_ergodicity"][repr(4.5)]["verdict"] = "consistent with ergodic (p = 0.3): could detect ..."
+    v = _verdicts(judge(s, _ensembles(narrow=False)))
+    assert v["1"] == FAILS and v["3a"] == FAILS and v["3b"] == FAILS and v["4a"] == FAILS and v["4b"] == FAILS
+
+
+def test_wide_errors_cannot_decide_and_say_what_would():
+    s = _summary(i_se=80.0, edwards="linear")
+    cl = {c.id: c for c in judge(s, _ensembles())}
+    assert cl["3b"].verdict == UNDECIDED and "replicas" in cl["3b"].to_decide
+    assert cl["2"].verdict == UNDECIDED                     # 164 - 3 is within 1.96 x 80
+    assert cl["5"].verdict == UNDECIDED and "5000-10000" in cl["5"].to_decide
+    # narrowing hidden by too few replicas: the sd ratio's error straddles 1
+    few = {a: e[:6] for a, e in _ensembles(seed=3).items()}
+    c1 = judge(_summary(), few)[0]
+    assert c1.verdict in (UNDECIDED, HOLDS)
+    if c1.verdict == UNDECIDED:
+        assert "replicas" in c1.to_decide
+
+
+def test_the_amplitude_map_and_missing_amplitudes():
+    v = _verdicts(judge(_summary(factor=0.8), _ensembles(factor=0.8), amplitude_factor=0.8))
+    assert set(v.values()) == {HOLDS}
+    s = _summary(factor=0.8)
+    v = _verdicts(judge(s, _ensembles(factor=0.8), amplitude_factor=1.0))   # forgot the map:
+    assert v["4a"] == NOT_RUN and v["4b"] == NOT_RUN      # 4.5, 6.5, 7.5, 7.9, 8 are not in 3.6 ... 6.4
+
+
+def test_a_real_summary_is_judged_and_tabulated():
+    rng = np.random.default_rng(1)
+    ens = {a: 50 + 0.1 * a + ar1(rng, (60, 40), 0.5) for a in (4.5, 6.0, 8.0)}
+    d = VolumeData(source="x", measure="volume", amplitudes=list(ens), ensembles=ens)
+    summary, _ = analyze(d, K=10, bootstrap=20)
+    claims = judge(copy.deepcopy(summary), ens)
+    assert [c.id for c in claims] == ["1", "2", "3a", "3b", "4a", "4b", "5"]
+    assert all(c.verdict in (HOLDS, FAILS, UNDECIDED, NOT_RUN) for c in claims)
+    md = claims_markdown(claims)
+    assert md.count("\n") == len(claims) + 1 and "**" in md
