@@ -39,22 +39,26 @@ def test_impact_speed_bound():
     assert contact.impact_speed_bound(8.0, layer_height=1.0) == pytest.approx(8 + math.sqrt(66))
 
 
+# one message style for every table of a scene: "<file>: [table] key = value: why"
 @pytest.mark.parametrize("bad, match", [
-    ({"contact_time": 1e-2, "timestep": 1e-4}, r"unknown key\(s\) \[lammps\]\.timestep in scenes/test\.toml"),
-    ({}, "exactly one of contact_time and stiffness \\(neither"),
+    ({"contact_time": 1e-2, "timestep": 1e-4},
+     r"^scenes/test\.toml: \[lammps\] timestep: unknown key \(value 0\.0001\); known keys: contact_model, "),
+    ({}, r"^scenes/test\.toml: \[lammps\] must give exactly one of contact_time and stiffness \(neither"),
     ({"contact_time": 1e-2, "stiffness": 1e6}, "exactly one of contact_time and stiffness \\(both"),
-    ({"contact_time": "fast"}, r"\[lammps\]\.contact_time in scenes/test\.toml must be a number"),
-    ({"contact_time": -1.0}, r"\[lammps\]\.contact_time .* must be > 0"),
-    ({"contact_time": True}, r"\[lammps\]\.contact_time .* must be a number"),
-    (table(contact_model="hookean"), r"\[lammps\]\.contact_model .* must be one of 'hertz', 'hooke'"),
-    (table(timestep_fraction=1.5), r"\[lammps\]\.timestep_fraction .* must be > 0.0 and <= 1.0"),
-    (table(max_overlap_fraction=0.5), r"\[lammps\]\.max_overlap_fraction"),
-    (table(overlap_check_every=2.5), r"\[lammps\]\.overlap_check_every .* must be an integer"),
-    (table(settle="never"), r"\[lammps\]\.settle "),
-    (table(settle_kinetic_energy=1e-6), "applies to settle = 'kinetic_energy' only"),
-    (table(contact_model="hooke", reference_speed=2.0), "applies to contact_model = 'hertz' only"),
-    (table(restitution=0.0), r"\[lammps\]\.restitution .* must be > 0.0"),
-    (table(integrator="verlet"), r"\[lammps\]\.integrator"),
+    ({"contact_time": "fast"}, r"^scenes/test\.toml: \[lammps\] contact_time = \"fast\": must be a number"),
+    ({"contact_time": -1.0}, r"\[lammps\] contact_time = -1\.0: must be > 0"),
+    ({"contact_time": True}, r"\[lammps\] contact_time = true: must be a number"),
+    (table(contact_model="hookean"), r"\[lammps\] contact_model = \"hookean\": must be one of \"hertz\", \"hooke\""),
+    (table(timestep_fraction=1.5), r"\[lammps\] timestep_fraction = 1\.5: must be <= 1"),
+    (table(timestep_fraction=0), r"\[lammps\] timestep_fraction = 0: must be > 0"),
+    (table(max_overlap_fraction=0.5), r"\[lammps\] max_overlap_fraction = 0\.5: must be < 0\.5"),
+    (table(overlap_check_every=2.5), r"\[lammps\] overlap_check_every = 2\.5: must be an integer"),
+    (table(settle="never"), r"\[lammps\] settle = \"never\": must be one of"),
+    (table(settle_kinetic_energy=1e-6), r"\[lammps\] settle_kinetic_energy: applies to settle = \"kinetic_energy\" only"),
+    (table(contact_model="hooke", reference_speed=2.0),
+     r"\[lammps\] reference_speed: applies to contact_model = \"hertz\" only \(contact_model is \"hooke\"\)"),
+    (table(restitution=0.0), r"\[lammps\] restitution = 0\.0: must be > 0"),
+    (table(integrator="verlet"), r"\[lammps\] integrator = \"verlet\""),
     (table(contact_time=float("nan")), "must be finite"),
 ])
 def test_malformed_table_errors_name_key_and_file(bad, match):
@@ -63,7 +67,7 @@ def test_malformed_table_errors_name_key_and_file(bad, match):
 
 
 def test_missing_table_and_non_table():
-    with pytest.raises(LammpsSceneError, match="has no \\[lammps\\] table"):
+    with pytest.raises(LammpsSceneError, match="scenes/test.toml: no \\[lammps\\] table"):
         validate_lammps_table(None, source=SRC)
     with pytest.raises(LammpsSceneError, match="must be a table"):
         validate_lammps_table([1, 2], source=SRC)
@@ -78,8 +82,8 @@ def test_timestep_guard():
     with pytest.raises(TimestepGuardError) as info:
         check_timestep(bad, amplitude_max=8.0, layer_height=1.0)
     msg = str(info.value)
-    assert "[lammps].timestep_fraction = 0.1 in scenes/test.toml" in msg
-    assert "Set [lammps].timestep_fraction <= 0.0573" in msg
+    assert msg.startswith("scenes/test.toml: [lammps] timestep_fraction = 0.1: gives dt = 0.001")
+    assert "Set [lammps] timestep_fraction <= 0.0573" in msg
     # the suggested fraction passes
     fixed = validate_lammps_table(table(timestep_fraction=0.0573), source=SRC)
     check_timestep(fixed, amplitude_max=8.0, layer_height=1.0)
@@ -88,7 +92,7 @@ def test_timestep_guard():
 def test_restitution_mapping_is_honest():
     p = validate_lammps_table(table(), source=SRC)
     assert resolve_restitution({"law": "constant", "e": 0.8}, p) == 0.8
-    with pytest.raises(LammpsSceneError, match="'power' in scenes/test.toml has no LAMMPS counterpart"):
+    with pytest.raises(LammpsSceneError, match='scenes/test.toml: \\[restitution\\] law = "power": has no LAMMPS counterpart'):
         resolve_restitution({"law": "power", "e0": 0.5, "u0": 1.0, "p": 1.0}, p)
     q = validate_lammps_table(table(restitution=0.7), source=SRC)
     assert resolve_restitution({"law": "power", "e0": 0.5, "u0": 1.0, "p": 1.0}, q) == 0.7
@@ -134,5 +138,6 @@ def test_setup_from_a_scene_file():
     with pytest.raises(TimestepGuardError, match="demo.toml"):
         lammps_setup(Scene.loads(SCENE.format(settle="fixed", extra="timestep_fraction = 0.2"),
                                  source="demo.toml"))
-    with pytest.raises(LammpsSceneError, match=r"\[lammps\]\.dt in demo.toml"):
-        lammps_setup(Scene.loads(SCENE.format(settle="fixed", extra="dt = 1e-4"), source="demo.toml"))
+    # a typo in [lammps] is refused when the scene loads (a SceneError), whoever loads it
+    with pytest.raises(LammpsSceneError, match=r"^demo\.toml: \[lammps\] dt: unknown key"):
+        Scene.loads(SCENE.format(settle="fixed", extra="dt = 1e-4"), source="demo.toml")

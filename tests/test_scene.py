@@ -34,9 +34,8 @@ amplitudes = [6.0]
 every = 2
 replicas = [1]
 [lammps]
-kn = 1e5
-[lammps.extra]
-note = "kept \\"raw\\""
+stiffness = 1e5
+restitution = 0.5
 """
 
 
@@ -82,7 +81,7 @@ def test_defaults_are_filled_and_settle_time_defaults_to_interval():
     assert s.system.gravity == 1.0
     assert s.tapping.amplitudes == (4.5, 6.0)  # ints accepted as floats
     assert isinstance(s.tapping.amplitudes[1], float)
-    assert s.lammps == {"kn": 1e5, "extra": {"note": 'kept "raw"'}}  # raw, unvalidated
+    assert s.lammps == {"stiffness": 1e5, "restitution": 0.5}  # validated, kept as written
 
 
 def test_round_trip_is_canonical_and_idempotent():
@@ -96,10 +95,10 @@ def test_round_trip_is_canonical_and_idempotent():
 
 
 def test_floats_round_trip_exactly():
-    s = Scene.loads(scene_with("interval = 25.0", "interval = 0.1").replace("kn = 1e5", "kn = 1.2345678901234567e-300")
+    s = Scene.loads(scene_with("interval = 25.0", "interval = 0.1").replace("stiffness = 1e5", "stiffness = 1.2345678901234567e-300")
                     + '[settling]\nrule = "fixed"\n')
     assert Scene.loads(s.to_toml()).tapping.interval == 0.1
-    assert Scene.loads(s.to_toml()).lammps["kn"] == 1.2345678901234567e-300
+    assert Scene.loads(s.to_toml()).lammps["stiffness"] == 1.2345678901234567e-300
 
 
 def test_scene_is_frozen():
@@ -168,6 +167,13 @@ def test_load_names_the_file(tmp_path):
         ("replicas = [1]", "replicas = [4]", r"\[snapshots\] replicas = \[4\]: replica 4 is outside 0..3"),
         ("every = 2", "every = 0", r"\[snapshots\] every = 0: must be >= 1"),
         ("[lammps]\n", "[lammps]\n", None),  # sanity: unchanged text parses
+        # the engine tables are validated when the scene loads, in the same style
+        ("stiffness = 1e5", "stiffnes = 1e5", r"bad\.toml: \[lammps\] stiffnes: unknown key \(value 100000\.0\); known keys: "),
+        ("stiffness = 1e5", "stiffness = -1", r"bad\.toml: \[lammps\] stiffness = -1: must be > 0"),
+        ("stiffness = 1e5", "contact_time = 1e-2\nstiffness = 1e5",
+         r"bad\.toml: \[lammps\] must give exactly one of contact_time and stiffness \(both given\)"),
+        ("stiffness = 1e5", 'stiffness = 1e5\nsettle_check_interval = 0.1',
+         r"bad\.toml: \[lammps\] settle_check_interval: applies to settle = \"kinetic_energy\" only"),
     ],
 )
 def test_bad_values_name_file_table_key_and_value(old, new, expect):

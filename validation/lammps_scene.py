@@ -18,9 +18,13 @@ Keys (all optional except one of ``contact_time`` / ``stiffness``)::
     integrator = "nve"             # "nve" (default) | "nve/sphere"; identical when frictionless
     neighbor_skin = 0.3            # neighbour-list skin, a
 
-Unknown keys, wrong types and impossible values raise :class:`LammpsSceneError` naming
-the key and the file. The timestep guard (:func:`check_timestep`) raises
-:class:`TimestepGuardError` saying which key to change and to what.
+The table is declared once, below (:data:`LAMMPS_TABLE`, an :class:`edmd.schema.Table`),
+and registered with the scene schema when this module is imported (the
+``tapsuite.scene_tables`` entry point imports it before the first scene loads): a scene's
+``[lammps]`` table is validated when the scene loads, in the scene's one message style
+(``<file>: [lammps] key = value: why``), and docs/scenes.md's table of keys lists its keys.
+Errors are :class:`LammpsSceneError`, a :class:`edmd.scene.SceneError`. The timestep guard
+(:func:`check_timestep`) raises :class:`TimestepGuardError` saying which key to change and to what.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from dataclasses import replace as _replace
+
+from edmd.schema import Key, SceneError, Table, TableContext, register_table, show
 
 from . import contact as _contact
 
@@ -47,14 +53,7 @@ __all__ = [
 #: The guard: dt <= t_c(v_max) / TIMESTEP_GUARD_DIVISOR.
 TIMESTEP_GUARD_DIVISOR = 10.0
 
-_KEYS = (
-    "contact_model", "contact_time", "reference_speed", "stiffness", "timestep_fraction",
-    "max_overlap_fraction", "overlap_check_every", "settle", "settle_kinetic_energy",
-    "settle_check_interval", "restitution", "integrator", "neighbor_skin",
-)
-
-
-class LammpsSceneError(ValueError):
+class LammpsSceneError(SceneError):
     """A malformed ``[lammps]`` table (or a restitution LAMMPS cannot honour)."""
 
 
@@ -101,38 +100,43 @@ class LammpsParams:
         return d
 
 
-def _where(key: str, source: str) -> str:
-    return f"[lammps].{key} in {source}"
+def _check_lammps(v: dict, ctx: TableContext) -> None:
+    """The keys that depend on each other (the scene loader runs this too)."""
+    has_tc, has_k = v["contact_time"] is not None, v["stiffness"] is not None
+    if has_tc == has_k:
+        raise ctx.error("must give exactly one of contact_time and stiffness "
+                        f"({'both' if has_tc else 'neither'} given)")
 
 
-def _number(table: Mapping, key: str, source: str, *, default=None, lo=None, hi=None,
-            lo_open=True, hi_open=False, integer=False):
-    if key not in table:
-        return default
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
-        kind = "an integer" if integer else "a number"
-        raise LammpsSceneError(f"{_where(key, source)} must be {kind}, not {v!r}")
-    if not math.isfinite(v):
-        raise LammpsSceneError(f"{_where(key, source)} must be finite, not {v!r}")
-    bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
-    bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
-    if bad_lo or bad_hi:
-        lo_s = "" if lo is None else f"{'>' if lo_open else '>='} {lo}"
-        hi_s = "" if hi is None else f"{'<' if hi_open else '<='} {hi}"
-        rng = " and ".join(s for s in (lo_s, hi_s) if s)
-        raise LammpsSceneError(f"{_where(key, source)} must be {rng}, not {v!r}")
-    return int(v) if integer else float(v)
-
-
-def _choice(table: Mapping, key: str, source: str, choices: tuple[str, ...], default: str) -> str:
-    if key not in table:
-        return default
-    v = table[key]
-    if not isinstance(v, str) or v not in choices:
-        raise LammpsSceneError(
-            f"{_where(key, source)} must be one of {', '.join(repr(c) for c in choices)}, not {v!r}")
-    return v
+#: The [lammps] table, declared once: parsing, defaults, the docs' keys (edmd.schema).
+LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", canonical="given",
+                                    error=LammpsSceneError, check=_check_lammps, keys=(
+    Key("contact_model", "choice", "hertz", choices=("hertz", "hooke"), doc="the soft-sphere contact law"),
+    Key("contact_time", "float", None, gt=0.0, default_doc="one of these two",
+        doc="elastic sphere-sphere contact time, sqrt(a/g), at `reference_speed` (exactly one of "
+            "`contact_time`, `stiffness`)"),
+    Key("stiffness", "float", None, gt=0.0, default_doc="one of these two",
+        doc="or the LAMMPS k of `pair_coeff` directly"),
+    Key("reference_speed", "float", 1.0, gt=0.0, when=("contact_model", "hertz"),
+        doc="impact speed, sqrt(g a), at which `contact_time` holds (a Hertz contact time falls as v^(-1/5))"),
+    Key("timestep_fraction", "float", 0.05, gt=0.0, le=1.0, doc="dt = contact_time * timestep_fraction"),
+    Key("max_overlap_fraction", "float", 0.05, gt=0.0, lt=0.5,
+        doc="a run whose overlap exceeds this * diameter stops"),
+    Key("overlap_check_every", "int", 1, ge=1, doc="steps between overlap checks (guard and record)"),
+    Key("settle", "choice", "interval", choices=("interval", "kinetic_energy"),
+        default_doc="`\"interval\"`, or `\"kinetic_energy\"` under a settling rule",
+        doc="`\"interval\"`: run the whole tap interval; `\"kinetic_energy\"`: end it once the kinetic energy "
+            "per sphere < `settle_kinetic_energy` (the default when `settling.rule` is not `\"fixed\"`)"),
+    Key("settle_kinetic_energy", "float", 1e-8, gt=0.0, when=("settle", "kinetic_energy"),
+        doc="threshold per sphere, m g a"),
+    Key("settle_check_interval", "float", 0.5, gt=0.0, when=("settle", "kinetic_energy"),
+        default_doc="`0.5` (interval / 50 when `settle` is not given)",
+        doc="time between settle checks, sqrt(a/g)"),
+    Key("restitution", "float", None, gt=0.0, le=1.0, default_doc="`[restitution] e`",
+        doc="the constant e LAMMPS uses when `[restitution]` is not constant"),
+    Key("integrator", "choice", "nve", choices=("nve", "nve/sphere"), doc="identical when frictionless"),
+    Key("neighbor_skin", "float", 0.3, gt=0.0, le=1.0, doc="neighbour-list skin, a"),
+)))
 
 
 def validate_lammps_table(table: Mapping | None, *, source: str = "<scene>") -> LammpsParams:
@@ -142,54 +146,26 @@ def validate_lammps_table(table: Mapping | None, *, source: str = "<scene>") -> 
     """
     if table is None:
         raise LammpsSceneError(
-            f"{source} has no [lammps] table; the soft-sphere leg needs at least "
-            f"[lammps].contact_time (or [lammps].stiffness)")
-    if not isinstance(table, Mapping):
-        raise LammpsSceneError(f"[lammps] in {source} must be a table, not {type(table).__name__}")
-    unknown = [k for k in table if k not in _KEYS]
-    if unknown:
-        raise LammpsSceneError(
-            f"unknown key(s) {', '.join(f'[lammps].{k}' for k in unknown)} in {source}; "
-            f"known keys: {', '.join(_KEYS)}")
-
-    model = _choice(table, "contact_model", source, ("hertz", "hooke"), "hertz")
-    has_tc, has_k = "contact_time" in table, "stiffness" in table
-    if has_tc == has_k:
-        raise LammpsSceneError(
-            f"[lammps] in {source} must give exactly one of contact_time and stiffness "
-            f"({'both' if has_tc else 'neither'} given)")
-    if "reference_speed" in table and model != "hertz":
-        raise LammpsSceneError(
-            f"{_where('reference_speed', source)} applies to contact_model = 'hertz' only "
-            f"(a Hooke contact time does not depend on the impact speed)")
-    vref = _number(table, "reference_speed", source, default=1.0, lo=0.0)
-    if has_tc:
-        t_c = _number(table, "contact_time", source, lo=0.0)
+            f"{source}: no [lammps] table; the soft-sphere leg needs at least "
+            f"[lammps] contact_time (or [lammps] stiffness)")
+    if isinstance(table, Mapping) and not isinstance(table, dict):
+        table = dict(table)
+    v = LAMMPS_TABLE.read(table, source)
+    _check_lammps(v, TableContext(LAMMPS_TABLE, {"lammps": v}, source))
+    model, vref = v["contact_model"], v["reference_speed"]
+    if v["contact_time"] is not None:
+        t_c = v["contact_time"]
         k = _contact.stiffness_from_contact_time(model, t_c, speed=vref)
     else:
-        k = _number(table, "stiffness", source, lo=0.0)
+        k = v["stiffness"]
         t_c = _contact.contact_time(model, k, speed=vref)
-    fraction = _number(table, "timestep_fraction", source, default=0.05, lo=0.0, hi=1.0)
-    max_ovl = _number(table, "max_overlap_fraction", source, default=0.05, lo=0.0, hi=0.5,
-                      hi_open=True)
-    every = _number(table, "overlap_check_every", source, default=1, lo=1, lo_open=False,
-                    integer=True)
-    settle = _choice(table, "settle", source, ("interval", "kinetic_energy"), "interval")
-    for key in ("settle_kinetic_energy", "settle_check_interval"):
-        if key in table and settle != "kinetic_energy":
-            raise LammpsSceneError(
-                f"{_where(key, source)} applies to settle = 'kinetic_energy' only "
-                f"(settle is {settle!r})")
-    settle_ke = _number(table, "settle_kinetic_energy", source, default=1e-8, lo=0.0)
-    settle_dt = _number(table, "settle_check_interval", source, default=0.5, lo=0.0)
-    e = _number(table, "restitution", source, default=None, lo=0.0, hi=1.0)
-    integrator = _choice(table, "integrator", source, ("nve", "nve/sphere"), "nve")
-    skin = _number(table, "neighbor_skin", source, default=0.3, lo=0.0, hi=1.0)
     return LammpsParams(
         contact_model=model, stiffness=k, contact_time=t_c, reference_speed=vref,
-        timestep_fraction=fraction, max_overlap_fraction=max_ovl, overlap_check_every=every,
-        settle=settle, settle_kinetic_energy=settle_ke, settle_check_interval=settle_dt,
-        restitution=e, integrator=integrator, neighbor_skin=skin, source=source,
+        timestep_fraction=v["timestep_fraction"], max_overlap_fraction=v["max_overlap_fraction"],
+        overlap_check_every=v["overlap_check_every"], settle=v["settle"],
+        settle_kinetic_energy=v["settle_kinetic_energy"], settle_check_interval=v["settle_check_interval"],
+        restitution=v["restitution"], integrator=v["integrator"], neighbor_skin=v["neighbor_skin"],
+        source=source,
     )
 
 
@@ -206,17 +182,17 @@ def resolve_restitution(restitution_table: Mapping | None, params: LammpsParams)
     if law == "constant":
         e = restitution_table.get("e")
         if isinstance(e, bool) or not isinstance(e, (int, float)) or not 0.0 < e <= 1.0:
-            raise LammpsSceneError(f"[restitution].e in {src} must be a number in (0, 1], not {e!r}")
+            raise LammpsSceneError(f"{src}: [restitution] e = {show(e)}: must be a number in (0, 1]")
         if params.restitution is not None and not math.isclose(params.restitution, e, rel_tol=1e-12):
             raise LammpsSceneError(
-                f"{_where('restitution', src)} = {params.restitution} contradicts "
-                f"[restitution].e = {e} of the constant law; drop [lammps].restitution")
+                f"{src}: [lammps] restitution = {show(params.restitution)}: contradicts "
+                f"[restitution] e = {show(e)} of the constant law; drop [lammps] restitution")
         return float(e)
     if params.restitution is None:
         raise LammpsSceneError(
-            f"[restitution].law = {law!r} in {src} has no LAMMPS counterpart (LAMMPS's "
+            f"{src}: [restitution] law = {show(law)}: has no LAMMPS counterpart (LAMMPS's "
             f"coeff_restitution damping gives one constant e); state the constant e LAMMPS "
-            f"should use as [lammps].restitution, or use law = 'constant'")
+            f"should use as [lammps] restitution, or use law = \"constant\"")
     return float(params.restitution)
 
 
@@ -237,11 +213,11 @@ def check_timestep(params: LammpsParams, *, amplitude_max: float, layer_height: 
         digits = 2 - math.floor(math.log10(need))  # three significant figures, rounded down
         need = math.floor(need * 10 ** digits) / 10 ** digits
         raise TimestepGuardError(
-            f"[lammps].timestep_fraction = {params.timestep_fraction:g} in {params.source} gives "
+            f"{params.source}: [lammps] timestep_fraction = {params.timestep_fraction:g}: gives "
             f"dt = {dt:.4g}, above the guard t_c(v_max)/{TIMESTEP_GUARD_DIVISOR:g} = {limit:.4g}: "
             f"at the fastest impact the scene can produce (v_max = {v_max:.3g} sqrt(g a), "
             f"A_max = {amplitude_max:g}) the {params.contact_model} contact lasts only "
-            f"{t_fast:.4g}. Set [lammps].timestep_fraction <= {need:.3g} (changing contact_time alone does "
+            f"{t_fast:.4g}. Set [lammps] timestep_fraction <= {need:.3g} (changing contact_time alone does "
             f"not help: dt and t_c(v_max) scale together)")
     return v_max
 
@@ -286,7 +262,7 @@ def lammps_setup(scene) -> LammpsSetup:
     e = resolve_restitution(scene.restitution, params)
     gravity = float(scene.system.gravity)
     if not gravity > 0:
-        raise LammpsSceneError(f"[system].gravity in {source} must be > 0 for the LAMMPS leg")
+        raise LammpsSceneError(f"{source}: [system] gravity = {show(gravity)}: must be > 0 for the LAMMPS leg")
     amps = tuple(float(a) for a in tapping.amplitudes)
     v_max = check_timestep(params, amplitude_max=max(amps), layer_height=float(tapping.bottom_layer_height),
                            gravity=gravity)
