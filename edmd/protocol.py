@@ -14,6 +14,7 @@ import numpy as np
 
 from . import _core, budget
 from .restitution import Restitution
+from .schema import default as _default
 from .settling import FixedInterval
 from .simulation import DEFAULT_EVENT_CAP, Simulation
 
@@ -79,8 +80,15 @@ def maxwell_boltzmann(n: int, rng: np.random.Generator, kT: float = 1.0) -> np.n
     return v
 
 
-def bulk_fluid(n_particles: int, phi: float, *, seed: int, method: str = "insertion",
-               equilibration_collisions_per_particle: int = 50,
+# The keyword defaults are the scene's (edmd.schema declares each once).
+_GRAVITY = _default("system", "gravity")
+_METHOD = _default("preparation", "method")
+_COLLISIONS = _default("preparation", "equilibration_collisions_per_particle")
+_LAYER = _default("tapping", "bottom_layer_height")
+
+
+def bulk_fluid(n_particles: int, phi: float, *, seed: int, method: str = _METHOD,
+               equilibration_collisions_per_particle: int = _COLLISIONS,
                event_cap: int | None = None) -> Simulation:
     """An equilibrated elastic hard-sphere fluid in a periodic cube (kT = 1)."""
     n = _check_count(n_particles)
@@ -108,7 +116,7 @@ def bulk_fluid(n_particles: int, phi: float, *, seed: int, method: str = "insert
     return sim
 
 
-def open_bed(fluid: Simulation, *, restitution: Restitution, gravity: float = 1.0,
+def open_bed(fluid: Simulation, *, restitution: Restitution, gravity: float = _GRAVITY,
              event_cap: int | None = None, sleep=None) -> Simulation:
     """Cut z open: wall at z = 0, every centre lifted by 1/2 (so z >= 1/2), spheres at rest.
 
@@ -122,9 +130,9 @@ def open_bed(fluid: Simulation, *, restitution: Restitution, gravity: float = 1.
                       restitution=restitution, event_cap=event_cap, check_overlaps=False, sleep=sleep)
 
 
-def prepare_bed(n_particles: int, phi_initial: float, *, restitution: Restitution, gravity: float = 1.0,
-                equilibration_collisions_per_particle: int = 50, settle_time: float = 50.0,
-                method: str = "insertion", seed: int, event_cap: int | None = None,
+def prepare_bed(n_particles: int, phi_initial: float, *, restitution: Restitution, gravity: float = _GRAVITY,
+                equilibration_collisions_per_particle: int = _COLLISIONS, settle_time: float = 50.0,
+                method: str = _METHOD, seed: int, event_cap: int | None = None,
                 settling=None) -> Simulation:
     """The preparation stage: an equilibrated fluid at phi_initial, cut open, settled under gravity.
 
@@ -163,7 +171,7 @@ class TapSeries:
     settled: np.ndarray         # 1: the rule saw the packing settle; 0: the interval cap came first
 
 
-def run_taps(sim: Simulation, amplitude: float, *, taps: int, interval: float, layer_height: float = 1.0,
+def run_taps(sim: Simulation, amplitude: float, *, taps: int, interval: float, layer_height: float = _LAYER,
              settling=None, progress: Callable[[int, int], None] | None = None) -> TapSeries:
     """Tap ``taps`` times and measure the bed after each, once ``settling`` says it settled.
 

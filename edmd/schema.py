@@ -474,9 +474,9 @@ def _check_snapshots(v: dict, ctx: TableContext) -> None:
 
 
 def _restitution_rows():
-    laws = "; ".join(f"`{law}` ({', '.join(params)})" for law, params in _RESTITUTION_LAWS.items())
+    laws = ", ".join(f"`{law}` ({', '.join(params)})" for law, params in _RESTITUTION_LAWS.items())
     return [("`restitution.law` + parameters", "see `edmd/restitution.py`", "required",
-             f"{laws}; `table`: u = [...], e = [...], PCHIP through the points (docs/engine.md); "
+             f"{laws}; `table` takes lists u = [...], e = [...], PCHIP through the points (docs/engine.md); "
              "validated by `Restitution.from_mapping`, errors wrapped with the file name")]
 
 

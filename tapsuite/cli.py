@@ -8,7 +8,7 @@
     tapsuite demo [-o DIR] [--workers N] [--force] [-q]
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
     tapsuite compare A.h5 B.h5 -o DIR [--force] [-q]   # engine-vs-engine report (validation.compare)
-    tapsuite sweep SCENE -o DIR [--force] [-q]         # speed/accuracy sweep (validation.sweep)
+    tapsuite sweep SCENE -o DIR [--force|--resume] [-q]  # speed/accuracy sweep (validation.sweep)
     tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
     tapsuite verify RESULTS.h5      # integrity (checksums) and completeness of a results file
@@ -218,6 +218,8 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("-o", "--output", required=True, help="sweep folder (refused if it exists and is not "
                                                          "empty, unless --force)")
     folder_flags(w, "sweep")
+    w.add_argument("--resume", action="store_true",
+                   help="continue the sweep in -o: run only the points missing from its timings.json")
     w.add_argument("--replicas", type=int)
     w.add_argument("--taps", type=int)
     w.add_argument("--amplitudes", type=_amplitude_list)
@@ -524,8 +526,14 @@ def _cmd_sweep(args, argv) -> int:
                 raise ValueError(f"--laws {json.dumps(table)}: {exc}") from None
         grid["laws"] = laws
     scene = _load_scene(args)
-    with StagedFolder(args.output, force=args.force, what="the sweep") as work:
-        points = run_sweep(scene, work, log=_log(args.quiet), **grid)
+    if args.resume:
+        if args.force:
+            raise ValueError("--resume and --force exclude each other")
+        # in place: each finished point is checkpointed there, so an interrupted sweep continues
+        points = run_sweep(scene, args.output, log=_log(args.quiet), **grid)
+    else:
+        with StagedFolder(args.output, force=args.force, what="the sweep") as work:
+            points = run_sweep(scene, work, log=_log(args.quiet), **grid)
     failed = sum(p.error is not None for p in points)
     _final(f"tapsuite: sweep written to {Path(args.output) / 'sweep.md'} ({len(points)} points"
            + (f", {failed} failed: see the table)" if failed else ")"))

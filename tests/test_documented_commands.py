@@ -29,7 +29,8 @@ from pathlib import Path
 
 import pytest
 
-from edmd.scene import Scene, _dump_toml
+from edmd.schema import dump_toml
+from edmd.scene import Scene
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -70,7 +71,7 @@ def tiny(name: str) -> str:
         d["trajectory"].update(taps=4, chunk_taps=4, burn_in=0)
     if "snapshots" in d:
         d["snapshots"].update(every=1, replicas=[r for r in d["snapshots"]["replicas"] if r < 2] or [0])
-    text = _dump_toml(d)
+    text = dump_toml(d)
     Scene.loads(text, source=f"tiny {name}")  # still a valid scene
     return text
 

@@ -13,7 +13,6 @@ law's high-speed e (``power``: e0; ``threshold``/``tc``: e) as LAMMPS's constant
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Callable
 
@@ -33,9 +32,8 @@ def _high_speed_e(restitution) -> float:
 
 
 def lammps_leg_scene(scene, *, amplitudes=None, replicas: int = 4, taps: int = 10):
-    """The demo scene cut down to the LAMMPS leg (and given a [lammps] table if it has none)."""
-    from edmd.scene import Scene
-
+    """The demo scene cut down to the LAMMPS leg (and given a [lammps] table if it has none):
+    :meth:`edmd.scene.Scene.varied`, the one way to vary a scene."""
     table = dict(scene.lammps) if scene.lammps else dict(DEFAULT_LAMMPS)
     if scene.restitution.get("law") != "constant" and "restitution" not in table:
         table["restitution"] = _high_speed_e(scene.restitution)
@@ -43,17 +41,14 @@ def lammps_leg_scene(scene, *, amplitudes=None, replicas: int = 4, taps: int = 1
     missing = [a for a in amps if a not in scene.tapping.amplitudes]
     if missing:
         raise ValueError(f"amplitudes {missing} are not in the scene's [tapping] amplitudes")
-    snaps = scene.snapshots
-    if snaps is not None:
-        keep_r = tuple(r for r in snaps.replicas if r < replicas)
-        keep_a = tuple(a for a in scene.snapshot_amplitudes() if a in amps)
-        snaps = (dataclasses.replace(snaps, replicas=keep_r, amplitudes=keep_a)
-                 if keep_r and keep_a else None)
-    cut = dataclasses.replace(
-        scene, tapping=dataclasses.replace(scene.tapping, amplitudes=amps, taps=int(taps)),
-        ensemble=dataclasses.replace(scene.ensemble, replicas=int(replicas)),
-        trajectory=None, snapshots=snaps, lammps=table)
-    return Scene.loads(cut.to_toml(), source=f"{scene.source} [LAMMPS leg]")
+    changes = {"tapping": {"amplitudes": list(amps), "taps": int(taps)},
+               "ensemble": {"replicas": int(replicas)}, "trajectory": None}
+    if scene.snapshots is not None:
+        # LAMMPS snapshots only where the EDMD store has them too (the comparison pairs them)
+        keep_r = [r for r in scene.snapshots.replicas if r < replicas]
+        keep_a = [a for a in scene.snapshot_amplitudes() if a in amps]
+        changes["snapshots"] = {"replicas": keep_r, "amplitudes": keep_a} if keep_r and keep_a else None
+    return scene.varied(changes, replace={"lammps": table}, source=f"{scene.source} [LAMMPS leg]")
 
 
 def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: int = 4,
