@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from analysis.arrays import clean_ensemble
 from analysis.ks import eps_star, ks_distances_sorted
 
 __all__ = ["BOOTSTRAP_SEED", "Convergence", "ConvergenceResults", "EquilibriumStepBootstrap",
@@ -66,40 +67,6 @@ BOOTSTRAP_SEED = 20120601
 #: note unless ``bootstrap_budget=None``: ~10 min of one core at the measured 0.5-1.3e-7 s per
 #: unit (the paper's 50000 replicas, I ~ 100, K = 25, 200 resamples: 2.5e9, ~4 min).
 BOOTSTRAP_BUDGET = 6e9
-
-
-def clean_ensemble(volumes, *, name: str = "volumes", amplitude=None) -> tuple[np.ndarray, int]:
-    """Validate ``volumes[replica, tap]``; drop all-NaN rows (incomplete replicas).
-
-    Returns (clean array, number of dropped rows). A NaN anywhere else is an error
-    naming the amplitude, replica and tap.
-    """
-    where = f"{name}" + (f" at A={amplitude!r}" if amplitude is not None else "")
-    v = np.asarray(volumes, dtype=np.float64)
-    if v.ndim != 2:
-        raise ValueError(f"{where} must be a 2-d array [replica, tap], got shape {v.shape}")
-    if v.shape[0] == 0 or v.shape[1] == 0:
-        raise ValueError(f"{where} is empty (shape {v.shape})")
-    if np.isinf(v).any():
-        r, t = np.argwhere(np.isinf(v))[0]
-        raise ValueError(f"{where}: infinite value at replica {r}, tap {t}")
-    nan = np.isnan(v)
-    full = nan.all(axis=1)
-    partial = nan.any(axis=1) & ~full
-    if partial.any():
-        r = int(np.flatnonzero(partial)[0])
-        t = int(np.flatnonzero(nan[r])[0])
-        raise ValueError(
-            f"{where}: NaN at replica {r}, tap {t} in a row that is otherwise complete "
-            f"({int(partial.sum())} such rows); only whole incomplete rows may be NaN"
-        )
-    kept = v[~full]
-    if kept.shape[0] == 0:
-        raise ValueError(f"{where}: every replica row is NaN (no completed replicas)")
-    if (kept <= 0).any():
-        r, t = np.argwhere(kept <= 0)[0]
-        raise ValueError(f"{where}: non-positive volume at (kept) replica {r}, tap {t}")
-    return kept, int(full.sum())
 
 
 def histogram_series(volumes, taps, *, bins=60, range=None):
@@ -482,8 +449,3 @@ class Convergence:
             res.bootstrap = bootstrap_equilibrium_step(
                 v, K=self.K, alpha=self.alpha, c_method=self.c_method, resamples=self.bootstrap,
                 level=self.level, seed=self.seed, amplitude=self.amplitude)
-
-    def plot(self, ax=None, **kw):
-        """Fig. 2 panel for this amplitude (see analysis.figures.plot_ks_distances)."""
-        from analysis.figures import plot_ks_distances
-        return plot_ks_distances(self.results, ax=ax, amplitude=self.amplitude, **kw)

@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+from analysis.arrays import checked
+
 #: Upper limit on the number of bins an automatic rule (``bins="fd"`` etc.) may choose.
 MAX_AUTO_BINS = 400
 
@@ -174,13 +176,8 @@ class EdwardsTest:
         self.results: EdwardsResults | None = None
 
     def _sample(self, v, which) -> np.ndarray:
-        a = np.asarray(v, dtype=np.float64)
         label = f"sample {which}" + (f" (A={self.amplitudes[which - 1]!r})" if self.amplitudes[which - 1] is not None else "")
-        if a.ndim != 1 or a.size == 0:
-            raise ValueError(f"Edwards test: {label} must be a non-empty 1-d array, got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"Edwards test: {label} has NaN/inf at index {int(np.argmax(~np.isfinite(a)))}")
-        return a
+        return checked(v, name=f"Edwards test: {label}", ndim=1, what="a non-empty 1-d array", index="index")[0]
 
     def run(self) -> "EdwardsTest":
         v1, v2 = self._sample(self.v1, 1), self._sample(self.v2, 2)
@@ -234,7 +231,3 @@ class EdwardsTest:
             tails=tails, verdict=verdict, criterion=criterion,
         )
         return self
-
-    def plot(self, ax=None, **kw):
-        from analysis.figures import plot_edwards
-        return plot_edwards(self.results, ax=ax, **kw)

@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+from analysis.arrays import check_series
 from analysis.ks import POWER, detectable_distance, eps_star, ks_distance_sorted, shift_of_distance, sorted_samples
 
 #: Fewest uncorrelated trajectory samples the verdict is given for (the ladder's lowest rung).
@@ -78,19 +79,6 @@ __all__ = [
     "ErgodicityResults",
     "check_series",
 ]
-
-
-def check_series(x, name: str = "trajectory", amplitude=None, min_length: int = 2) -> np.ndarray:
-    where = name + (f" at A={amplitude!r}" if amplitude is not None else "")
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 1:
-        raise ValueError(f"{where} must be a 1-d series, got shape {a.shape}")
-    if a.size < min_length:
-        raise ValueError(f"{where} has {a.size} values, needs at least {min_length}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        raise ValueError(f"{where}: NaN or infinite value at tap {int(np.argmax(bad))}")
-    return a
 
 
 def autocorrelation(x) -> np.ndarray:
@@ -325,7 +313,3 @@ class Ergodicity:
             n_ensemble_needed=need_ens,
         )
         return self
-
-    def plot(self, ax=None, **kw):
-        from analysis.figures import plot_ergodicity
-        return plot_ergodicity({self.amplitude: self.results}, ax=ax, **kw)

@@ -43,8 +43,14 @@ from matplotlib.path import Path as MplPath
 from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 from matplotlib.transforms import Bbox, blended_transform_factory, offset_copy
 
+from analysis.arrays import clean_ensemble
+from analysis.convergence import Convergence
+from analysis.edwards import EdwardsTest
+from analysis.ergodicity import Ergodicity, ErgodicityResults, autocorrelation, integrated_time
+from analysis.ks import eps_star
+
 __all__ = [
-    "plot_histogram_evolution", "plot_ks_distances", "plot_invariant", "plot_ergodicity",
+    "plot", "plot_histogram_evolution", "plot_ks_distances", "plot_invariant", "plot_ergodicity",
     "plot_edwards", "plot_edwards_histograms", "plot_trajectory_histogram", "plot_trajectory_trace",
     "plot_autocorrelation", "figure_histogram_evolution", "figure_ks_distances", "figure_invariant",
     "figure_ergodicity", "figure_trajectories", "figure_edwards", "save_figure", "place_legends",
@@ -515,8 +521,6 @@ def plot_histogram_evolution(volumes, taps=None, *, ax=None, amplitude=None, bin
     or (lo, hi). Values outside the range are counted in the legend; the densities are
     those of all n replicas (off-scale ones included), so their areas are comparable.
     """
-    from analysis.convergence import clean_ensemble
-
     v, _ = clean_ensemble(volumes, amplitude=amplitude)
     T = v.shape[1] - 1
     taps = _default_taps(T) if taps is None else sorted({int(t) for t in taps})
@@ -750,7 +754,6 @@ def plot_ergodicity(erg_by_amplitude, *, ax=None):
     if keys and same_ens:
         n = np.unique(np.concatenate([erg_by_amplitude[a].n for a in keys]))
         r0 = erg_by_amplitude[keys[0]]
-        from analysis.ks import eps_star
         e = np.asarray(eps_star(n, r0.n_ensemble, r0.alpha, r0.c_method), dtype=np.float64).reshape(-1)
         ax.plot(n, e, "-", color="k", lw=1.5, label=rf"$\epsilon^*(n, {r0.n_ensemble})$, $\alpha$ = {r0.alpha:g}")
         ys.append(e)
@@ -867,8 +870,6 @@ def plot_autocorrelation(series, *, ax=None, burn_in=0, window_c=5.0, max_lag=No
     :func:`analysis.ergodicity.autocorrelation` and :func:`analysis.ergodicity.integrated_time`)
     or an ``ErgodicityResults`` (its own acf, tau_int and window are drawn).
     """
-    from analysis.ergodicity import ErgodicityResults, autocorrelation, integrated_time
-
     ax, owned = _ax(ax)
     if isinstance(series, ErgodicityResults):
         rho, tau, M, stride = series.acf, series.tau_int, series.window, series.stride
@@ -1098,3 +1099,22 @@ def save_figure(fig, outdir, name, *, dpi=110) -> dict:
         fig.savefig(p, dpi=dpi)
         paths[ext] = p
     return paths
+
+
+def plot(analysis, *, ax=None, **kw):
+    """The figure panel of a run analysis class: :class:`~analysis.convergence.Convergence`
+    (Fig. 2, :func:`plot_ks_distances`), :class:`~analysis.ergodicity.Ergodicity` (Fig. 4,
+    :func:`plot_ergodicity`) or :class:`~analysis.edwards.EdwardsTest` (:func:`plot_edwards`).
+
+    The classes compute; this module draws them (figures is a leaf: nothing of the
+    analysis imports it).
+    """
+    if getattr(analysis, "results", None) is None:
+        raise ValueError(f"{type(analysis).__name__} has no results to plot: call run() first")
+    if isinstance(analysis, Convergence):
+        return plot_ks_distances(analysis.results, ax=ax, amplitude=analysis.amplitude, **kw)
+    if isinstance(analysis, Ergodicity):
+        return plot_ergodicity({analysis.amplitude: analysis.results}, ax=ax, **kw)
+    if isinstance(analysis, EdwardsTest):
+        return plot_edwards(analysis.results, ax=ax, **kw)
+    raise TypeError(f"no figure for {type(analysis).__name__}; plot Convergence, Ergodicity or EdwardsTest")

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from analysis.store import StoreError, open_results
+from analysis.resources import ResourceError, check_memory
 
 __all__ = ["VolumeData", "load_volumes", "DataError", "MEASURES", "settling_counts", "unsettled_warnings"]
 
@@ -128,7 +130,6 @@ def load_volumes(path, *, measure: str = "volume", trajectory_csv=None,
 
 
 def _load_store(p: Path, measure: str) -> VolumeData:
-    from analysis.store import StoreError, open_results
 
     try:
         r = open_results(p)
@@ -263,7 +264,6 @@ def _npz_numbers(p: Path, z, key: str) -> np.ndarray:
 def _check_grid(p: Path, a: float, n_rows: int, R: int, T: int, what: str = "replica") -> None:
     """A CSV's (replica x tap) grid is sized by its largest indices: refuse an absurd one
     (one replica index of 1e9) before allocating it, with the estimate."""
-    from analysis.resources import ResourceError, check_memory
 
     try:
         check_memory(8.0 * R * T * 3, f"{p}: amplitude {a:g}: the grid of {R} {what}s x {T} taps "

@@ -24,6 +24,8 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
+from analysis.arrays import as_sample
+
 __all__ = [
     "PAPER_C",
     "SMIRNOV_TABLE",
@@ -196,20 +198,9 @@ def ks_has_power(eps: float, limit: float = NO_POWER_EPS) -> bool:
     return bool(eps <= limit)
 
 
-def _as_sample(x, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 1:
-        raise ValueError(f"{name} must be a 1-d sample, got shape {a.shape}")
-    if a.size == 0:
-        raise ValueError(f"{name} is empty")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or infinite values (at index {int(np.argmax(~np.isfinite(a)))})")
-    return a
-
-
 def sorted_samples(x, name: str = "sample") -> np.ndarray:
     """The validated, sorted float64 copy of a 1-d sample."""
-    return np.sort(_as_sample(x, name))
+    return np.sort(as_sample(x, name))
 
 
 def ks_distance_sorted(a: np.ndarray, b: np.ndarray) -> float:

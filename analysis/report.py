@@ -32,6 +32,7 @@ from analysis.scope import run_scope
 from analysis.io import DataError, VolumeData, load_volumes, unsettled_warnings
 from analysis.render import (Cell, Section, Table, columns_table, error_key, figure, format_quantity,
                              format_value, kv_table, label, render, scene_view, verdict_class)
+from analysis import figures as F
 
 __all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES", "FIGURE_TITLES"]
 
@@ -188,7 +189,6 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
 
 
 def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None) -> dict:
-    from analysis import figures as F
 
     made = {}
     amps = sorted(objs["conv"])

@@ -30,6 +30,8 @@ import os
 from dataclasses import dataclass, field
 
 from analysis.resources import ResourceError, available_memory, format_bytes, free_disk
+from edmd.limits import BED_SKIN, DEFAULT_EVENT_CAP, DENSE_BULK_PHI, DENSE_BULK_SKIN
+from edmd.schema import SceneError
 
 __all__ = ["ResourceError", "RunEstimate", "estimate_run", "check_run", "check_fluid",
            "check_simulation", "check_flight", "check_series_memory", "grid_cells", "flight_height",
@@ -158,8 +160,6 @@ class RunEstimate:
 def estimate_run(scene, *, layout: str = "ensemble", engine: str = "edmd", output=None,
                  resume: bool = False) -> RunEstimate:
     """The estimate of running ``scene`` (``layout`` "ensemble" or "trajectory") into ``output``."""
-    from edmd.simulation import BED_SKIN, DEFAULT_EVENT_CAP, DENSE_BULK_PHI, DENSE_BULK_SKIN
-
     sy, pr, tp = scene.system, scene.preparation, scene.tapping
     n, g, phi = int(sy.n_particles), float(sy.gravity), float(sy.phi_initial)
     side = (n * math.pi / (6.0 * phi)) ** (1.0 / 3.0) if phi > 0 else math.inf
@@ -261,8 +261,6 @@ def estimate_run(scene, *, layout: str = "ensemble", engine: str = "edmd", outpu
 def check_run(scene, output=None, *, layout: str = "ensemble", engine: str = "edmd",
               resume: bool = False) -> RunEstimate:
     """:func:`estimate_run`, refused as a :class:`SceneError` naming the scene file and key."""
-    from edmd.scene import SceneError
-
     est = estimate_run(scene, layout=layout, engine=engine, output=output, resume=resume)
     if est.problems:
         key, msg = est.problems[0]  # the first cause found; the others follow from it or wait their turn

@@ -29,6 +29,7 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 from typing import Any, Callable, Iterable, Iterator
+from edmd.interrupts import stop_requested
 
 __all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor", "default_workers"]
 
@@ -129,7 +130,6 @@ class PoolExecutor(SerialExecutor):
                     return
                 pending[self._pool.submit(fn, *args)] = key
 
-        from edmd.interrupts import stop_requested
 
         fill()
         while pending:

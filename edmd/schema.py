@@ -30,7 +30,7 @@ from typing import Any, Callable, Mapping
 
 from .restitution import _LAWS as _RESTITUTION_LAWS
 from .restitution import Restitution
-from .settling import Converged, SleepRule
+from .settling import Converged, FixedInterval, Sleeping, SleepRule
 
 __all__ = ["SceneError", "Key", "Table", "Ref", "REQUIRED", "ALL", "TableContext", "register_table",
            "tables", "table", "default", "load_engine_tables", "keys_markdown", "ENTRY_POINT_GROUP",
@@ -436,8 +436,6 @@ def _check_settling(v: dict, ctx: TableContext) -> None:
 
 def settling_rule(rule: str, p: Mapping[str, float]):
     """The edmd.settling rule object of a [settling] table (its own checks run here)."""
-    from .settling import FixedInterval, Sleeping
-
     if rule == "converged":
         return Converged(**p)
     if rule == "sleep":

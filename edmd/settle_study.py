@@ -32,6 +32,7 @@ from edmd.interrupts import sigint_flag
 from edmd.protocol import run_taps
 from edmd.scene import Scene, replica_seed
 from edmd.simulation import Simulation
+from edmd.settling import Converged
 
 #: The fixed intervals the scenes used before the settling rule: the study reports what
 #: they measured, relative to the longest plain wait.
@@ -315,7 +316,6 @@ def tune(out: str | os.PathLike, scene: Scene, *, windows=TUNE_WINDOWS, toleranc
     scene rule's time) by :func:`analysis.settling.compare_paired`. Writes ``tuning.json``
     and ``tuning.md``. No simulation: seconds.
     """
-    from edmd.settling import Converged
 
     outdir = Path(out)
     if scene.settling.rule != "converged":

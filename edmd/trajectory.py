@@ -31,13 +31,14 @@ from edmd.ensemble import (PER_TAP, EnsembleError, Interrupted, RunSummary, _pro
 from edmd import budget
 from edmd.interrupts import sigint_flag
 from edmd.scene import Scene, SceneError, replica_seed
+from edmd import Simulation
+from edmd.protocol import run_taps
 
 __all__ = ["run_trajectory", "restore"]
 
 
 def restore(scene: Scene, checkpoint: dict[str, np.ndarray]):
     """Rebuild the trajectory's simulation from a stored checkpoint."""
-    from edmd import Simulation
 
     state = {k: np.asarray(v) for k, v in checkpoint.items()}
     box_arr = state.pop("box")
@@ -68,7 +69,6 @@ def run_trajectory(scene: Scene, output: str | os.PathLike, amplitude: float, *,
     ``resume`` it may also be an ensemble run's file of the same scene, whose
     trajectory groups were preallocated by ``tapsuite run``.
     """
-    from edmd.protocol import run_taps
 
     a = _amplitude(scene, amplitude)
     spec = scene.trajectory

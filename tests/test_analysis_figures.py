@@ -349,17 +349,17 @@ def test_save_figure_places_legends_of_a_figure_built_from_panels(many, tmp_path
     assert (tmp_path / "edw.png").stat().st_size > 0
 
 
-def test_the_analysis_classes_plot_methods(many):
-    """Convergence.plot, Ergodicity.plot, EdwardsTest.plot (with no amplitudes given) make
+def test_figures_plot_draws_the_analysis_classes(many):
+    """figures.plot of Convergence, Ergodicity, EdwardsTest (with no amplitudes given) makes
     their own figures, which keep the same rules."""
     rng = np.random.default_rng(2)
     c = Convergence(many["ens"][8.0], K=15, amplitude=8.0).run()
     e = Ergodicity(many["traj"][8.0], c.results.invariant.samples, burn_in=20).run()
     t = EdwardsTest(100 + rng.normal(size=2000), 100.3 + rng.normal(size=2000)).run()
-    for ax in (c.plot(), e.plot(), t.plot()):
+    for ax in (F.plot(c), F.plot(e), F.plot(t)):
         for check in (assert_units, assert_ticklabels_apart, assert_legends_clear):
             check(ax.figure)
-    assert t.plot().figure.axes[0].get_title().startswith("A1 / A2: ")
+    assert F.plot(t).figure.axes[0].get_title().startswith("A1 / A2: ")
 
 
 def test_fig2_threshold_line_is_inside_the_frame(few):

@@ -18,6 +18,7 @@ import numpy as np
 from . import contact as _contact
 from .lammps_engine import inputs_dir, lammps_command
 from .lammps_runtime import open_lammps
+from edmd import Restitution, Simulation  # validation may import edmd
 
 __all__ = [
     "CollisionResult",
@@ -172,7 +173,6 @@ def edmd_bounces(*, height: float, restitution: float, bounces: int = 3,
     The engine is advanced to each apex time t_k (known in closed form for a hard sphere)
     and its height read there; the heights are the engine's, not the formula's.
     """
-    from edmd import Restitution, Simulation  # validation may import edmd
 
     sim = Simulation(np.array([[1.0, 1.0, float(height)]]), np.zeros((1, 3)),
                      box=(2.0, 2.0, None), wall=True, gravity=float(gravity),

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 
 from scipy.special import beta as _beta
+from edmd.simulation import tap_velocity
 
 __all__ = [
     "PAIR",
@@ -109,7 +110,6 @@ def impact_speed_bound(amplitude_max: float, *, layer_height: float, gravity: fl
     """
     if amplitude_max < 0 or layer_height < 0 or gravity <= 0:
         raise ValueError("impact_speed_bound needs amplitude_max >= 0, layer_height >= 0, gravity > 0")
-    from edmd.simulation import tap_velocity
 
     u = tap_velocity(amplitude_max, gravity)
     h_max = u ** 2 / (2.0 * gravity) + layer_height

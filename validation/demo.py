@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 from typing import Callable
+from .compare import write_comparison
+from .lammps_ensemble import run_lammps_ensemble
 
 __all__ = ["DEFAULT_LAMMPS", "lammps_leg_scene", "run_lammps_leg"]
 
@@ -58,8 +60,6 @@ def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: in
     Returns the comparison results (see :class:`validation.compare.EngineComparison`);
     the report is in ``outdir/comparison/``.
     """
-    from .compare import write_comparison
-    from .lammps_ensemble import run_lammps_ensemble
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
