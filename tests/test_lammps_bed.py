@@ -21,6 +21,8 @@ from validation.lammps_engine import (LammpsReplica, OverlapGuardError, export_b
 from validation.lammps_runtime import LammpsError, lmp_executable
 from validation.lammps_scene import lammps_setup, validate_lammps_table
 
+pytestmark = pytest.mark.needs_lammps  # tests/conftest.py skips these without LAMMPS
+
 SCENE = """
 [system]
 n_particles = 40

@@ -7,6 +7,8 @@ import pytest
 
 from validation import contact
 from validation.calibration import (bounce_comparison, edmd_bounces, lammps_bounces,
+
+pytestmark = pytest.mark.needs_lammps  # tests/conftest.py skips these without LAMMPS
                                     lammps_collision)
 
 T_C = 1e-2                  # elastic pair contact time at unit speed, sqrt(a/g)

@@ -10,6 +10,8 @@ from edmd.scene import Scene, replica_seed
 from validation.lammps_ensemble import EXTRA_PER_TAP, run_lammps_ensemble
 from validation.lammps_scene import TimestepGuardError
 
+pytestmark = pytest.mark.needs_lammps  # tests/conftest.py skips these without LAMMPS
+
 SCENE = """
 [system]
 n_particles = 30

@@ -4,7 +4,6 @@ Skipped where LIGGGHTS is not installed (setup.sh installs it as root with apt).
 from __future__ import annotations
 
 import math
-import shutil
 
 import numpy as np
 import pytest
@@ -12,8 +11,7 @@ import pytest
 from validation.lammps_data import write_data_file
 from validation.lammps_scene import validate_lammps_table
 
-needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
-                                    reason="LIGGGHTS is not installed: apt-get install -y liggghts (setup.sh does as root)")
+needs_liggghts = pytest.mark.needs_liggghts  # tests/conftest.py skips it, saying how to install
 
 
 def _params(**kw):

@@ -101,11 +101,10 @@ def test_old_canonical_text_round_trips_unchanged():
     assert Scene.loads(short).to_toml() == OLD_TEXT  # the defaults come back, in their places
 
 
-def test_old_store_resumes(tmp_path):
+def test_old_store_resumes(tmp_path, tiny_scene_text):
     from edmd.ensemble import run_ensemble
-    from tiny_scene import cli_scene
 
-    text = cli_scene("old")
+    text = tiny_scene_text
     path = tmp_path / "old.h5"
     run_ensemble(Scene.loads(text), path, quiet=True, log=lambda *a: None, stop_after=1)
     # the stored text is what the old code wrote for this scene (pinned), so it resumes

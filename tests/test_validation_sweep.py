@@ -3,6 +3,8 @@
 import json
 import math
 
+import pytest
+
 from validation.sweep import SweepPoint, pareto_front, run_sweep
 
 SCENE = """
@@ -37,6 +39,7 @@ def test_pareto_front():
     assert [p.pareto for p in pts] == [True, False, True, False]
 
 
+@pytest.mark.needs_lammps
 def test_tiny_sweep(tmp_path):
     from edmd.scene import Scene
 
