@@ -7,9 +7,9 @@ import pytest
 
 from validation import contact
 from validation.calibration import (bounce_comparison, edmd_bounces, lammps_bounces,
+                                    lammps_collision)
 
 pytestmark = pytest.mark.needs_lammps  # tests/conftest.py skips these without LAMMPS
-                                    lammps_collision)
 
 T_C = 1e-2                  # elastic pair contact time at unit speed, sqrt(a/g)
 DT = T_C / 50               # fine enough that the integration error is far below 2 %
