@@ -44,7 +44,7 @@ def test_weighted_fit_recovers_a_line_exactly():
 
 
 def test_bad_input_named():
-    with pytest.raises(ValueError, match=r"sample 2 \(A=8.0\) has NaN"):
+    with pytest.raises(ValueError, match=r"sample 2 \(A=8.0\): NaN or infinite value at index 1"):
         EdwardsTest(np.ones(10), np.array([1.0, np.nan]), amplitudes=(7.5, 8.0)).run()
     with pytest.raises(ValueError, match="too few samples or too little overlap"):
         EdwardsTest(np.random.default_rng(0).normal(0, 1, 1000),
