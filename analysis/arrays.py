@@ -33,7 +33,8 @@ def checked(x, *, name: str, ndim: int, amplitude=None, min_length: int = 1, wha
         raise ValueError(f"{where} must be {what or f'a {ndim}-d array'}, got shape {a.shape}")
     if ndim == 1:
         if a.size < min_length:
-            raise ValueError(f"{where} is empty" if min_length == 1 and a.size == 0
+            raise ValueError(f"{where} is empty: it must be {what or 'a non-empty 1-d array'}"
+                             if min_length == 1 and a.size == 0
                              else f"{where} has {a.size} values, needs at least {min_length}")
         bad = ~np.isfinite(a)
         if bad.any():
