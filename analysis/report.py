@@ -33,6 +33,7 @@ from analysis.scope import run_scope
 from analysis.io import DataError, VolumeData, load_volumes, unsettled_warnings
 from analysis.render import (Cell, Section, Table, columns_table, error_key, figure, format_quantity,
                              format_value, kv_table, label, render, scene_view, verdict_class)
+from analysis import figures as F
 
 __all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES", "FIGURE_TITLES"]
 
@@ -213,7 +214,6 @@ def _replica_ergodicity(data, conv, alpha, notes) -> dict:
 
 
 def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None) -> dict:
-    from analysis import figures as F
 
     made = {}
     amps = sorted(objs["conv"])
