@@ -30,7 +30,8 @@ import multiprocessing
 import os
 from typing import Any, Callable, Iterable, Iterator
 
-__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor", "default_workers"]
+__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "SchedulerFileExecutor", "SchedulerFileError",
+           "read_scheduler_file", "make_executor", "default_workers"]
 
 Task = tuple[Any, tuple]
 
@@ -229,9 +230,106 @@ class DaskExecutor(SerialExecutor):
             self._client = None
 
 
+class SchedulerFileError(ValueError):
+    """A Dask scheduler file that is missing, unreadable or not a scheduler file (bad input)."""
+
+
+def read_scheduler_file(path, *, timeout: float = 30.0) -> str:
+    """The scheduler address in the Dask scheduler file ``path`` (JSON with an ``address``,
+    as ``dask scheduler --scheduler-file``, ``dask-mpi --scheduler-file``,
+    ``Scheduler(scheduler_file=...)`` and ``cluster/slurm_cluster.py`` write it).
+
+    A batch driver may start before the scheduler has written its file, so a missing file is
+    waited for up to ``timeout`` seconds (and a file still being written is read again).
+    Every failure is a :class:`SchedulerFileError` naming the file.
+    """
+    import json
+    import time
+
+    path = os.fspath(path)
+    deadline = time.monotonic() + timeout
+    while True:
+        problem = None
+        try:
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+        except FileNotFoundError:
+            problem = (f"--scheduler-file {path}: no such file (waited {timeout:g} s, --connect-timeout): start "
+                       "the Dask scheduler with --scheduler-file at this path first, or check the path")
+        except IsADirectoryError:
+            raise SchedulerFileError(f"--scheduler-file {path}: is a folder, not a Dask scheduler file") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SchedulerFileError(f"--scheduler-file {path}: cannot read it ({exc})") from None
+        else:
+            try:
+                info = json.loads(text)
+            except json.JSONDecodeError as exc:
+                problem = (f"--scheduler-file {path}: not a Dask scheduler file (not JSON: {exc}); it is "
+                           "the JSON file the scheduler writes, e.g. `dask scheduler --scheduler-file PATH`")
+            else:
+                address = info.get("address") if isinstance(info, dict) else None
+                if isinstance(address, str) and address:
+                    return address
+                problem = (f"--scheduler-file {path}: not a Dask scheduler file (no \"address\" in its JSON); "
+                           "it is the JSON file the scheduler writes, e.g. `dask scheduler --scheduler-file PATH`")
+        if time.monotonic() >= deadline:
+            raise SchedulerFileError(problem)
+        time.sleep(0.1)  # not there yet, or still being written
+
+
+class SchedulerFileExecutor(DaskExecutor):
+    """:class:`DaskExecutor` on the scheduler that a scheduler file names:
+    ``distributed.Client(scheduler_file=PATH)``, the way dask-jobqueue and dask-mpi hand a
+    cluster to its driver. ``timeout`` bounds the wait for the file, the connection and, when
+    the scheduler has no worker yet, the wait for the first one.
+
+    As for :class:`DaskExecutor`, the window (units in flight) is sized once, on the workers
+    connected at this moment; ``cluster/slurm_cluster.py`` therefore writes the file only once
+    its workers are up.
+    """
+
+    def __init__(self, path, *, window: int | None = None, timeout: float = 30.0):
+        import time
+
+        t0 = time.monotonic()
+        path = os.fspath(path)
+        address = read_scheduler_file(path, timeout=timeout)  # named errors, before any Client
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - dask is a dependency
+            raise RuntimeError("--scheduler-file needs dask.distributed: pip install 'dask[distributed]'") from exc
+        left = max(timeout - (time.monotonic() - t0), 1.0)
+        try:
+            self._client = Client(scheduler_file=path, timeout=left, set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise RuntimeError(f"--scheduler-file {path}: cannot connect to the Dask scheduler at {address} "
+                               f"that it names ({exc}); is that scheduler still running? (a killed "
+                               "scheduler leaves its file behind)") from exc
+        nthreads = self._client.nthreads()
+        if not nthreads:  # the window is sized on the workers there now: wait for the first ones
+            try:
+                self._client.wait_for_workers(1, timeout=max(timeout - (time.monotonic() - t0), 1.0))
+            except TimeoutError:
+                self._client.close()
+                raise RuntimeError(f"--scheduler-file {path}: the Dask scheduler at {address} has no workers "
+                                   f"(waited {timeout:g} s, --connect-timeout): start them, or write the "
+                                   "scheduler file once they are up (cluster/slurm_cluster.py does)") from None
+            nthreads = self._client.nthreads()
+        self.workers = max(1, sum(nthreads.values()))
+        self.window = int(window or 2 * self.workers)
+        self.address = address
+        self.scheduler_file = path
+        self.description = (f"Dask scheduler {address} (from {path}), {len(nthreads)} workers / "
+                            f"{self.workers} threads")
+        self._live = {}
+
+
 def make_executor(*, workers: int | None = None, scheduler: str | None = None, serial: bool = False,
-                  timeout: float = 30.0):
-    """The executor the CLI flags ask for: ``--scheduler`` > ``--workers`` (pool; 0 = serial)."""
+                  timeout: float = 30.0, scheduler_file=None):
+    """The executor the CLI flags ask for: ``--scheduler-file`` or ``--scheduler`` > ``--workers``
+    (pool; 0 = serial)."""
+    if scheduler_file:
+        return SchedulerFileExecutor(scheduler_file, timeout=timeout)
     if scheduler:
         return DaskExecutor(scheduler, timeout=timeout)
     if serial or workers == 0:

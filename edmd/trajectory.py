@@ -15,6 +15,12 @@ every chunk boundary, which makes them bitwise equal.
 
 Row 0 is the prepared bed (its ``events`` entry the preparation events); row
 ``i`` is the state after tap ``i``.
+
+Each chunk is :func:`run_chunk`, a pure function of plain data (the scene's text, the
+amplitude, the prepared bed's seed or the last checkpoint, the tap count): run here, or
+handed to an executor (``executor=``, e.g. a Dask cluster's: ``tapsuite trajectory
+--scheduler-file``), one chunk at a time, since each starts from the previous one's end.
+Either way the parent writes the store, and the numbers are bitwise the same.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from edmd import budget
 from edmd.interrupts import sigint_flag
 from edmd.scene import Scene, SceneError, replica_seed
 
-__all__ = ["run_trajectory", "restore"]
+__all__ = ["run_trajectory", "run_chunk", "restore"]
 
 
 def restore(scene: Scene, checkpoint: dict[str, np.ndarray]):
@@ -44,6 +50,26 @@ def restore(scene: Scene, checkpoint: dict[str, np.ndarray]):
     box = tuple(None if not math.isfinite(x) else float(x) for x in box_arr)
     return Simulation.from_state(state, box=box, wall=True, gravity=scene.system.gravity,
                                  restitution=scene.make_restitution(), sleep=scene.make_settling().sleep)
+
+
+def run_chunk(scene_text: str, amplitude: float, taps: int, seed: int | None = None,
+              checkpoint: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """One chunk of the long trajectory: from the prepared bed of ``seed`` (no checkpoint) or
+    from ``checkpoint``, ``taps`` taps at ``amplitude``.
+
+    Returns the per-tap arrays (``edmd.ensemble.PER_TAP``; index 0 is the state the chunk
+    started from), ``settled`` and ``checkpoint``, the end state to store and to start the
+    next chunk from.
+    """
+    from edmd.protocol import run_taps
+
+    scene = Scene.loads(scene_text, source="<trajectory chunk scene>")
+    sim = prepare_scene_bed(scene, seed) if checkpoint is None else restore(scene, checkpoint)
+    series = run_taps(sim, float(amplitude), taps=int(taps), **_tap_kwargs(scene))
+    out = {k: np.asarray(getattr(series, k)) for k in PER_TAP}
+    out["settled"] = np.asarray(series.settled)
+    out["checkpoint"] = checkpoint_state(sim)
+    return out
 
 
 def _amplitude(scene: Scene, amplitude: float) -> float:
@@ -61,15 +87,14 @@ def _amplitude(scene: Scene, amplitude: float) -> float:
 def run_trajectory(scene: Scene, output: str | os.PathLike, amplitude: float, *, resume: bool = False,
                    force: bool = False, quiet: bool = False, log: Callable = print,
                    resume_hint: str | None = None, layout: str = "trajectory",
-                   stop_after_chunks: int | None = None) -> RunSummary:
+                   stop_after_chunks: int | None = None, executor=None) -> RunSummary:
     """Run (or continue) the long trajectory of ``scene`` at ``amplitude`` into ``output``.
 
     A new ``output`` is a trajectory-only file (``layout="trajectory"``); with
     ``resume`` it may also be an ensemble run's file of the same scene, whose
-    trajectory groups were preallocated by ``tapsuite run``.
+    trajectory groups were preallocated by ``tapsuite run``. ``executor`` (edmd.executors)
+    runs the chunks, one at a time; by default they run in this process.
     """
-    from edmd.protocol import run_taps
-
     a = _amplitude(scene, amplitude)
     spec = scene.trajectory
     budget.check_run(scene, output, layout=layout, resume=resume)  # sizes refused before any file
@@ -89,35 +114,47 @@ def run_trajectory(scene: Scene, output: str | os.PathLike, amplitude: float, *,
             complete = True
             return summary
         ckpt = store.trajectory_checkpoint(a)
-        kw = _tap_kwargs(scene)
+        text = scene.to_toml()
+        seed = replica_seed(scene.ensemble.seed, spec.replica)
+
+        def chunk(n, checkpoint):
+            args = (text, a, n, seed if checkpoint is None else None, checkpoint)
+            if executor is None:
+                return run_chunk(*args)
+            for _, result, exc in executor.imap_unordered(run_chunk, [(rows, args)]):
+                if exc is not None:
+                    raise exc
+                return result
+            raise EnsembleError(f"{executor.description}: the trajectory chunk returned nothing")
+
         t0 = time.perf_counter()
         log(f"tapsuite: trajectory A={a:g}: {spec.taps - max(rows - 1, 0)} of {spec.taps} taps to run "
             f"(N = {scene.system.n_particles}, chunks of {spec.chunk_taps})")
         bar = _progress_bar(spec.taps, max(rows - 1, 0), quiet, f"trajectory A={a:g}", "tap")
+        if executor is not None:
+            log(f"tapsuite: trajectory chunks run on {executor.description}")
         chunks = 0
         with sigint_flag() as stop:
             try:
                 if ckpt is None:
-                    sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, spec.replica))
                     rows = 0
-                else:
-                    sim = restore(scene, ckpt)
+                state = ckpt
                 while rows < total_rows:
                     done_taps = max(rows - 1, 0)
                     n = min(spec.chunk_taps, spec.taps - done_taps)
-                    series = run_taps(sim, a, taps=n, **kw)
-                    arrays = {k: np.asarray(getattr(series, k)) for k in PER_TAP}
+                    # Every chunk starts from the stored checkpoint (the first from the prepared
+                    # bed), exactly as a resumed run does: what makes the two bitwise equal.
+                    out = chunk(n, state)
+                    arrays = {k: out[k] for k in PER_TAP}
                     if rows > 0:  # index 0 repeats the last committed row
                         arrays = {k: v[1:] for k, v in arrays.items()}
-                    state = checkpoint_state(sim)
+                    state = out["checkpoint"]
                     store.write_trajectory_chunk(a, rows, checkpoint=state, **arrays)
                     rows += len(arrays["volumes"])
-                    # Rebuild at every boundary, exactly as a resumed run does.
-                    sim = restore(scene, state)
                     summary.units_run += n
                     summary.taps += n
                     if scene.settling.rule != "fixed":
-                        settled = np.asarray(series.settled)[1:]
+                        settled = np.asarray(out["settled"])[1:]
                         summary.unsettled += unsettled_taps(settled)
                         summary.measured += len(settled)
                     summary.events += int(np.sum(arrays["events"][1:] if done_taps == 0 else arrays["events"]))
