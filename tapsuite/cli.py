@@ -2,9 +2,10 @@
 
 ::
 
-    tapsuite run {edmd|lammps} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --partitions W] [--resume | --force]
-                                      [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
-    tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T] [-q]
+    tapsuite run {edmd|lammps} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --scheduler-file PATH | --partitions W]
+                                      [--resume | --force] [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
+    tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
+                                   [--scheduler-file PATH] [-q]
     tapsuite demo [-o DIR] [--workers N] [--force] [-q]
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
     tapsuite compare A.h5 B.h5 -o DIR [--force] [-q]   # engine-vs-engine report (validation.compare)
@@ -71,6 +72,8 @@ def _numbers(flag: str):
 
 _amplitude_list = _numbers("--amplitudes")
 
+SCHEDULER_FILE_HELP = ("Dask scheduler file (JSON), as dask-jobqueue, dask-mpi and cluster/slurm_cluster.py write "
+                       "it; waited for up to --connect-timeout")
 QUIET_HELP = "quiet: no progress bar or start lines; the final line, warnings and errors still print"
 
 #: c(alpha) determinations the whole analysis accepts (analysis.ks; "exact" is scalar-only, so
@@ -153,6 +156,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: all CPUs; 0 = in this process)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    g.add_argument("--scheduler-file", metavar="PATH", help=SCHEDULER_FILE_HELP)
     r.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="how long to wait for the Dask scheduler (default 30)")
     g.add_argument("--partitions", type=int, default=None,
@@ -162,6 +166,10 @@ def _parser() -> argparse.ArgumentParser:
     common(t)
     t.add_argument("--amplitude", type=float, required=True, help="tapping amplitude A")
     t.add_argument("--trajectory-taps", type=int, help="override [trajectory] taps")
+    t.add_argument("--scheduler-file", metavar="PATH",
+                   help=SCHEDULER_FILE_HELP + "; the chunks run there one at a time (one system: no speed-up)")
+    t.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="with --scheduler-file: how long to wait for the scheduler (default 30)")
 
     d = sub.add_parser("demo", help="run scenes/demo.toml end to end into a folder")
     d.add_argument("-o", "--output", default="demo_output", help="output folder (default ./demo_output)")
@@ -326,7 +334,8 @@ def _cmd_run(args, argv) -> int:
             raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
         lammps_setup(scene)  # validation/ validates the [lammps] table: errors name file and key
         _announce_estimate(scene, args, log, layout="ensemble", engine="lammps")
-        with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
+        with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout,
+                           scheduler_file=args.scheduler_file) as ex:
             s = run_lammps_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
                                     log=log, partitions=args.partitions)
         _final(f"tapsuite: wrote {s.output}: {s.units_run} LAMMPS units in {s.wall_seconds:.1f} s")
@@ -334,7 +343,8 @@ def _cmd_run(args, argv) -> int:
     if args.partitions is not None:
         raise ValueError("--partitions is for the lammps engine only")
     _announce_estimate(scene, args, log, layout="ensemble", engine="edmd")
-    with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
+    with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout,
+                           scheduler_file=args.scheduler_file) as ex:
         summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
                                quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
     _final(f"tapsuite: wrote {summary.output}: {summary.units_run} units in {summary.wall_seconds:.1f} s "
@@ -368,8 +378,17 @@ def _cmd_trajectory(args, argv) -> int:
                              f"amplitude (its [trajectory] amplitudes: {', '.join(f'{a:g}' for a in amps)}); "
                              "choose one of them, or add it to [trajectory] amplitudes")
         _announce_estimate(scene, args, log, layout="trajectory", engine="edmd")
-    summary = run_trajectory(scene, args.output, args.amplitude, resume=args.resume, force=args.force,
-                             quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+    if args.scheduler_file is None:
+        summary = run_trajectory(scene, args.output, args.amplitude, resume=args.resume, force=args.force,
+                                 quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+    else:
+        from edmd.executors import SchedulerFileExecutor
+
+        if not args.connect_timeout > 0:
+            raise ValueError(f"--connect-timeout must be > 0 seconds, got {args.connect_timeout}")
+        with SchedulerFileExecutor(args.scheduler_file, timeout=args.connect_timeout) as ex:
+            summary = run_trajectory(scene, args.output, args.amplitude, resume=args.resume, force=args.force,
+                                     quiet=args.quiet, log=log, resume_hint=_resume_hint(argv), executor=ex)
     _final(f"tapsuite: wrote {summary.output}: {summary.taps} taps in {summary.wall_seconds:.1f} s "
         f"({summary.taps_per_second:.3g} taps/s)")
     _warn_unsettled(summary, scene)
