@@ -14,8 +14,9 @@ Every ```bash block of those files is read; each `tapsuite ...` (or `.venv/bin/t
 * the documented lines are alternatives as much as a sequence: a command whose `-o`
   output exists and that has neither `--resume` nor `--force` starts without it.
 
-The default suite runs the EDMD commands; the LAMMPS, Dask-scheduler, partition, compare,
-sweep and demo lines run with `-m slow` (the demo on a tiny scene is also
+The default suite runs the EDMD commands, those with `--scheduler-file` against a one-worker
+LocalCluster that writes the scheduler file they name (its path replaced by the test's);
+the LAMMPS, Dask-scheduler, partition, compare, sweep and demo lines run with `-m slow` (the demo on a tiny scene is also
 tests/test_cli.py's, the shipped demo tests/test_cli.py's slow test).
 """
 
@@ -97,7 +98,20 @@ def output_of(argv: list[str]) -> str | None:
     return "demo_output" if argv[0] == "demo" else None
 
 
-def run_documented(doc: str, workdir: Path, *, full: bool, scheduler: str | None = None):
+def uses_scheduler_file(doc: str) -> bool:
+    return any("--scheduler-file" in argv for argv in documented_commands(doc))
+
+
+def scheduler_file_cluster(path: Path, *, processes: bool = False, n_workers: int = 1):
+    """A LocalCluster on loopback (free ports) whose scheduler writes ``path``."""
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=n_workers, processes=processes, threads_per_worker=1, protocol="tcp",
+                        host="127.0.0.1", dashboard_address=":0", scheduler_kwargs={"scheduler_file": str(path)})
+
+
+def run_documented(doc: str, workdir: Path, *, full: bool, scheduler: str | None = None,
+                   scheduler_file: Path | None = None):
     (workdir / "scenes").mkdir()
     for name in ("demo.toml", "paper.toml"):
         (workdir / "scenes" / name).write_text(tiny(name))
@@ -109,6 +123,9 @@ def run_documented(doc: str, workdir: Path, *, full: bool, scheduler: str | None
         cmd = scaled(argv, lammps=full)
         if "--scheduler" in cmd:
             cmd[cmd.index("--scheduler") + 1] = scheduler
+        if "--scheduler-file" in cmd:
+            assert scheduler_file is not None, (doc, argv, "no cluster for --scheduler-file")
+            cmd[cmd.index("--scheduler-file") + 1] = str(scheduler_file)
         out = output_of(cmd)
         if out and not {"--resume", "--force"} & set(cmd) and cmd[0] != "demo":
             p = workdir / out
@@ -148,7 +165,13 @@ def test_scaling_keeps_the_command_and_caps_its_sizes():
 
 @pytest.mark.parametrize("doc", DOCUMENTS)
 def test_documented_edmd_commands_run_as_written(doc, tmp_path):
-    ran, skipped = run_documented(doc, tmp_path, full=False)
+    if uses_scheduler_file(doc):
+        sf = tmp_path / "test-scheduler.json"
+        with scheduler_file_cluster(sf):
+            ran, skipped = run_documented(doc, tmp_path, full=False, scheduler_file=sf)
+        assert any("--scheduler-file" in c for c in ran)
+    else:
+        ran, skipped = run_documented(doc, tmp_path, full=False)
     assert ran, doc
     assert all(heavy(c) for c in skipped)
     if doc == "README.md":  # the first run's report exists where the README says
@@ -160,9 +183,9 @@ def test_documented_edmd_commands_run_as_written(doc, tmp_path):
 def test_every_documented_command_runs_as_written(doc, tmp_path):
     """The LAMMPS, cluster, partition, compare and sweep lines too (minutes)."""
     pytest.importorskip("lammps")
-    from distributed import LocalCluster
-
-    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0") as cluster:
-        ran, skipped = run_documented(doc, tmp_path, full=True, scheduler=cluster.scheduler_address)
+    sf = tmp_path / "test-scheduler.json"
+    with scheduler_file_cluster(sf, processes=True, n_workers=2) as cluster:
+        ran, skipped = run_documented(doc, tmp_path, full=True, scheduler=cluster.scheduler_address,
+                                      scheduler_file=sf)
     assert not skipped and ran
     assert (tmp_path / "demo_output" / "report" / "report.html").is_file()
