@@ -278,10 +278,13 @@ def read_scheduler_file(path, *, timeout: float = 30.0) -> str:
 
 
 class SchedulerFileExecutor(DaskExecutor):
-    """:class:`DaskExecutor` on the scheduler that a scheduler file names:
-    ``distributed.Client(scheduler_file=PATH)``, the way dask-jobqueue and dask-mpi hand a
-    cluster to its driver. ``timeout`` bounds the wait for the file, the connection and, when
-    the scheduler has no worker yet, the wait for the first one.
+    """:class:`DaskExecutor` on the scheduler that a scheduler file names, the way dask-jobqueue
+    and dask-mpi hand a cluster to its driver. It does what ``distributed.Client(scheduler_file=
+    PATH)`` does — read the file's ``address`` and connect — but with the wait for the file
+    bounded (``Client(scheduler_file=...)`` waits for a missing file forever, timeout or not, and fails with a
+    bare AssertionError on a JSON file without an address; distributed 2026.11) and every error naming the file. ``timeout`` bounds
+    the wait for the file, the connection and, when the scheduler has no worker yet, the wait
+    for the first one.
 
     As for :class:`DaskExecutor`, the window (units in flight) is sized once, on the workers
     connected at this moment; ``cluster/slurm_cluster.py`` therefore writes the file only once
@@ -300,7 +303,7 @@ class SchedulerFileExecutor(DaskExecutor):
             raise RuntimeError("--scheduler-file needs dask.distributed: pip install 'dask[distributed]'") from exc
         left = max(timeout - (time.monotonic() - t0), 1.0)
         try:
-            self._client = Client(scheduler_file=path, timeout=left, set_as_default=False)
+            self._client = Client(address, timeout=left, set_as_default=False)
         except (OSError, TimeoutError) as exc:
             raise RuntimeError(f"--scheduler-file {path}: cannot connect to the Dask scheduler at {address} "
                                f"that it names ({exc}); is that scheduler still running? (a killed "

@@ -68,10 +68,10 @@ def scene(tmp_path):
 
 
 # ------------------------------------------------------------- (a) the SLURM job script
-def test_the_slurm_job_script_asks_for_what_was_requested_and_starts_workers_on_the_scheduler(capsys):
+def test_the_slurm_job_script_asks_for_what_was_requested_and_starts_workers_on_the_scheduler(tmp_path, capsys):
     pytest.importorskip("dask_jobqueue")
-    rc = launcher().main(["--scheduler-file", "unused.json", "--jobs", "3", "--cores", "8", "--memory", "16GB",
-                          "--walltime", "12:00:00", "--account", "granular", "--queue", "cpu",
+    rc = launcher().main(["--scheduler-file", str(tmp_path / "unused.json"), "--jobs", "3", "--cores", "8",
+                          "--memory", "16GB", "--walltime", "12:00:00", "--account", "granular", "--queue", "cpu",
                           "--job-extra=--constraint=amd", "--prologue", "module load gcc", "--lifetime", "11h",
                           "--python", "/opt/tapsuite/.venv/bin/python", "--host", "127.0.0.1",
                           "--dashboard", ":0", "--dry-run"])
@@ -89,7 +89,7 @@ def test_the_slurm_job_script_asks_for_what_was_requested_and_starts_workers_on_
     assert re.fullmatch(r"tcp://127\.0\.0\.1:\d+", w[w.index("distributed.cli.dask_worker") + 1]), worker
     assert w[w.index("--nworkers") + 1] == "8" and w[w.index("--nthreads") + 1] == "1"  # one process per core
     assert w[w.index("--lifetime") + 1] == "11h"
-    assert not Path("unused.json").exists()  # a dry run writes nothing
+    assert not (tmp_path / "unused.json").exists()  # a dry run writes nothing
 
 
 def test_the_documented_launcher_commands_make_a_job_script(capsys):
@@ -181,6 +181,19 @@ def test_a_scheduler_file_naming_a_dead_scheduler_is_a_failure_naming_file_and_a
     err = capsys.readouterr().err
     assert rc == 1, err
     assert f"--scheduler-file {sf}: cannot connect to the Dask scheduler at tcp://127.0.0.1:9 that it names" in err
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_a_scheduler_without_workers_is_a_failure_after_the_timeout(tmp_path, scene, capsys):
+    distributed = pytest.importorskip("distributed")
+    sf = tmp_path / "sched.json"
+    with distributed.LocalCluster(n_workers=0, protocol="tcp", host="127.0.0.1", dashboard_address=":0",
+                                  scheduler_kwargs={"scheduler_file": str(sf)}) as cluster:
+        rc = main(["run", "edmd", str(scene), "-o", str(tmp_path / "o.h5"), "--scheduler-file", str(sf),
+                   "--connect-timeout", "1", "-q"])
+        err = capsys.readouterr().err
+        assert rc == 1, err
+        assert f"--scheduler-file {sf}: the Dask scheduler at {cluster.scheduler_address} has no workers" in err
     assert not (tmp_path / "o.h5").exists()
 
 
