@@ -58,7 +58,7 @@ from analysis.ks import eps_star, ks_distances_sorted
 
 __all__ = ["BOOTSTRAP_SEED", "Convergence", "ConvergenceResults", "EquilibriumStepBootstrap",
            "InvariantEnsemble", "binned_distances", "bootstrap_equilibrium_step", "clean_ensemble",
-           "equilibrium_steps_differ", "first_passage", "histogram_series"]
+           "equilibrium_steps_differ", "first_passage", "histogram_series", "mean_se", "replica_means"]
 
 #: Default seed of the replica bootstrap of I(A): the same error bars on every run.
 BOOTSTRAP_SEED = 20120601
@@ -66,6 +66,33 @@ BOOTSTRAP_SEED = 20120601
 #: note unless ``bootstrap_budget=None``: ~10 min of one core at the measured 0.5-1.3e-7 s per
 #: unit (the paper's 50000 replicas, I ~ 100, K = 25, 200 resamples: 2.5e9, ~4 min).
 BOOTSTRAP_BUDGET = 6e9
+
+
+def replica_means(v: np.ndarray, first_tap: int, done: np.ndarray | None = None) -> np.ndarray:
+    """Per replica (row of ``v[replica, tap]``), the mean over taps ``first_tap``..end: the
+    tail mean every <V> and <phi> of the suite starts from. NaN for a row not ``done`` or with a
+    missing (non-finite) tap in the tail."""
+    v = np.asarray(v, dtype=np.float64)
+    ok = np.all(np.isfinite(v[:, first_tap:]), axis=1)
+    if done is not None:
+        ok &= np.asarray(done, dtype=bool)
+    if ok.all():
+        return v[:, first_tap:].mean(axis=1)
+    out = np.full(v.shape[0], np.nan)
+    out[ok] = v[ok, first_tap:].mean(axis=1)
+    return out
+
+
+def mean_se(x: np.ndarray) -> tuple[float, float, int]:
+    """(mean, standard error, n) over the finite entries of ``x`` (independent replicas'
+    tail means); the error is NaN for n < 2, both NaN for n = 0."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n == 0:
+        return float("nan"), float("nan"), 0
+    se = float(x.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+    return float(x.mean()), se, n
 
 
 def clean_ensemble(volumes, *, name: str = "volumes", amplitude=None) -> tuple[np.ndarray, int]:
@@ -443,17 +470,14 @@ class Convergence:
         if converged and inv_tap <= I:
             raise ValueError(f"invariant_tap {inv_tap} must be past the equilibrium step I = {I}")
         first = (I + 1) if converged else T
-        per_rep = v[:, first:].mean(axis=1)
-        se = float(per_rep.std(ddof=1) / np.sqrt(n_rep)) if n_rep > 1 else float("nan")
+        mean_v, se, _ = mean_se(replica_means(v, first))
         inv = InvariantEnsemble(
             tap=inv_tap, samples=v[:, inv_tap].copy(), n=n_rep,
-            mean_volume=float(per_rep.mean()), mean_volume_se=se, first_tap=first,
+            mean_volume=mean_v, mean_volume_se=se, first_tap=first,
             tap_mean=float(v[:, inv_tap].mean()), tap_std=float(v[:, inv_tap].std(ddof=1)) if n_rep > 1 else float("nan"),
         )
         if self.n_particles:
-            phi = (self.n_particles * np.pi / 6.0 / v[:, first:]).mean(axis=1)
-            inv.mean_phi = float(phi.mean())
-            inv.mean_phi_se = float(phi.std(ddof=1) / np.sqrt(n_rep)) if n_rep > 1 else float("nan")
+            inv.mean_phi, inv.mean_phi_se, _ = mean_se(replica_means(self.n_particles * np.pi / 6.0 / v, first))
         self.results = ConvergenceResults(
             D=D, eps_star=E, K=K, alpha=self.alpha, c_method=self.c_method, n_replicas=n_rep,
             n_dropped=dropped, taps=T, I=I, converged=converged, reason=reason,

@@ -32,9 +32,26 @@ from analysis.labels import ERRORS, KINDS, LABELS, SECTIONS
 
 __all__ = ["format_value", "format_quantity", "label", "humanize", "error_key", "Cell", "Table",
            "Figure", "Section", "kv_table", "columns_table", "scene_view", "figure", "render",
-           "TEMPLATES", "verdict_class"]
+           "TEMPLATES", "verdict_class", "json_safe"]
 
 TEMPLATES = Path(__file__).with_name("templates")
+
+
+def json_safe(o):
+    """``o`` as JSON can hold it: non-finite floats as None (JSON has no NaN), numpy scalars as
+    Python numbers, tuples as lists, keys as strings; through dicts and lists. The one cleaner
+    of every JSON the suite writes (report, comparison, sweep)."""
+    if isinstance(o, dict):
+        return {str(k): json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    if isinstance(o, (bool, np.bool_)):
+        return bool(o)
+    if isinstance(o, (int, np.integer)):
+        return int(o)
+    if isinstance(o, (float, np.floating)):
+        return None if not math.isfinite(float(o)) else float(o)
+    return o
 
 _SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
 SCI_ABOVE = 1e5   # |x| at or above: scientific notation

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ from analysis.ergodicity import Ergodicity
 from analysis.scope import run_scope
 from analysis.io import DataError, VolumeData, load_volumes, unsettled_warnings
 from analysis.render import (Cell, Section, Table, columns_table, error_key, figure, format_quantity,
-                             format_value, kv_table, label, render, scene_view, verdict_class)
+                             format_value, json_safe, kv_table, label, render, scene_view, verdict_class)
 
 __all__ = ["write_report", "write_figures", "analyze", "format_number", "FIGURES", "FIGURE_TITLES"]
 
@@ -61,21 +60,6 @@ FIGURE_TITLES = {
 def format_number(x) -> str:
     """A number without an error as the reports write it (:func:`analysis.render.format_value`)."""
     return format_value(x)
-
-
-def _clean(o):
-    """JSON-safe: numpy scalars to Python, NaN/inf to None."""
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, (bool, np.bool_)):
-        return bool(o)
-    if isinstance(o, (int, np.integer)):
-        return int(o)
-    if isinstance(o, (float, np.floating)):
-        return None if not math.isfinite(float(o)) else float(o)
-    return o
 
 
 def _key(a) -> str:
@@ -184,7 +168,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
     summary["scope"] = run_scope(summary)
     summary["notes"] += [f"{x['figure']}: too small to show: {x['finding']}; to show it: {x['to_show']}"
                          for x in summary["scope"] if not x["shown"]]
-    return _clean(summary), {"conv": conv, "erg": erg, "edw": edw}
+    return json_safe(summary), {"conv": conv, "erg": erg, "edw": edw}
 
 
 def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None) -> dict:

@@ -216,9 +216,9 @@ def summarise(out: str | os.PathLike, scene: Scene) -> dict:
 
 
 def _mean_se(x) -> dict:
-    x = np.asarray(x, dtype=float)
-    return {"mean": float(x.mean()) if x.size else math.nan,
-            "se": float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan, "n": int(x.size)}
+    from analysis.convergence import mean_se
+
+    return dict(zip(("mean", "se", "n"), mean_se(x)))
 
 
 def _mean_sd(x) -> dict:

@@ -167,23 +167,6 @@ class MeasureComparison:
     paired_phi_difference_se: float = math.nan
 
 
-def _per_replica(v: np.ndarray, done: np.ndarray, first_tap: int) -> np.ndarray:
-    """Per completed replica, the mean over taps first_tap..end; NaN for incomplete rows."""
-    out = np.full(v.shape[0], np.nan)
-    rows = done & np.all(np.isfinite(v[:, first_tap:]), axis=1)
-    out[rows] = v[rows, first_tap:].mean(axis=1)
-    return out
-
-
-def _mean_se(x: np.ndarray) -> tuple[float, float, int]:
-    x = x[np.isfinite(x)]
-    n = len(x)
-    if n == 0:
-        return math.nan, math.nan, 0
-    se = float(x.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
-    return float(x.mean()), se, n
-
-
 class EngineComparison:
     """Compare two results files; the constructor stores, :meth:`run` computes."""
 
@@ -200,6 +183,7 @@ class EngineComparison:
         self.results: dict = {}
 
     def run(self) -> EngineComparison:
+        from analysis.convergence import mean_se, replica_means
         from analysis.io import settling_counts, unsettled_warnings
         from analysis.ks import POWER, eps_star, ks_distance, ks_has_power
         from analysis.store import open_results
@@ -241,12 +225,12 @@ class EngineComparison:
             for m in MEASURES:
                 va = (ra.volumes(a) if m == "volume" else ra.bulk_volumes(a))[:, :taps + 1]
                 vb = (rb.volumes(a) if m == "volume" else rb.bulk_volumes(a))[:, :taps + 1]
-                pa, pb = _per_replica(va, da, first), _per_replica(vb, db, first)
-                qa, qb = _per_replica(nv / va, da, first), _per_replica(nv / vb, db, first)
-                mva, sva, na = _mean_se(pa)
-                mvb, svb, nb = _mean_se(pb)
-                mpa, spa, _ = _mean_se(qa)
-                mpb, spb, _ = _mean_se(qb)
+                pa, pb = replica_means(va, first, da), replica_means(vb, first, db)
+                qa, qb = replica_means(nv / va, first, da), replica_means(nv / vb, first, db)
+                mva, sva, na = mean_se(pa)
+                mvb, svb, nb = mean_se(pb)
+                mpa, spa, _ = mean_se(qa)
+                mpb, spb, _ = mean_se(qb)
                 fa = va[da, taps]
                 fb = vb[db, taps]
                 fa, fb = fa[np.isfinite(fa)], fb[np.isfinite(fb)]
@@ -269,7 +253,7 @@ class EngineComparison:
                     ks_has_power=bool(math.isfinite(eps) and ks_has_power(eps)), ks_detectable=detect)
                 if paired:
                     diff = qb[pair_b] - qa[pair_a]
-                    md, sd, nd = _mean_se(diff)
+                    md, sd, nd = mean_se(diff)
                     row.paired_n, row.paired_phi_difference, row.paired_phi_difference_se = nd, md, sd
                 rows.append(row)
                 hist[(a, m)] = (fa, fb)
@@ -644,7 +628,7 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from analysis.render import render
+    from analysis.render import json_safe, render
 
     cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots,
                            allow_different=allow_different).run()
@@ -666,16 +650,7 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
         plt.close(fig)
     res = dict(cmp.results, figures=figs)
 
-    def clean(o):
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        return o
-
-    (out / "comparison.json").write_text(json.dumps(clean(res), indent=2) + "\n")
+    (out / "comparison.json").write_text(json.dumps(json_safe(res), indent=2) + "\n")
     view = comparison_view(res, {k: out / v for k, v in figs.items()})
     (out / "comparison.md").write_text(render("comparison.md.j2", template_dirs=(TEMPLATES,), **view),
                                        encoding="utf-8")

@@ -100,6 +100,7 @@ def sweep_points(scene, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 / 10, 
 
 
 def _phi(path, tail_frac: float = 0.5):
+    from analysis.convergence import mean_se, replica_means
     from analysis.store import open_results
 
     res = open_results(path)
@@ -107,10 +108,7 @@ def _phi(path, tail_frac: float = 0.5):
     first = max(1, res.taps - max(1, int(res.taps * tail_frac)) + 1)
     phi, se = {}, {}
     for a in res.amplitudes:
-        v = res.volumes(a)[res.completed(a)]
-        per = (nv / v[:, first:]).mean(axis=1)
-        phi[repr(a)] = float(per.mean())
-        se[repr(a)] = float(per.std(ddof=1) / math.sqrt(len(per))) if len(per) > 1 else math.nan
+        phi[repr(a)], se[repr(a)], _ = mean_se(replica_means(nv / res.volumes(a), first, res.completed(a)))
     return phi, se
 
 
@@ -166,21 +164,12 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
     return points
 
 
-def json_safe(o):
-    """o with non-finite floats as None (JSON has no NaN), through dicts and lists."""
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: json_safe(v) for k, v in o.items()}
-    if isinstance(o, list):
-        return [json_safe(v) for v in o]
-    return o
-
-
 def _write(points, scene, out: Path) -> None:
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+
+    from analysis.render import json_safe
 
     doc = {"scene": str(scene.source), "n_particles": scene.system.n_particles,
            "replicas": scene.ensemble.replicas, "taps": scene.tapping.taps,

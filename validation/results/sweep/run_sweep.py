@@ -143,7 +143,7 @@ def label(p):
 
 
 def write(points, scene, out: Path, timings) -> None:
-    from validation.sweep import json_safe
+    from analysis.render import json_safe
 
     import matplotlib
     matplotlib.use("Agg")
