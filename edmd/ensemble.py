@@ -1,12 +1,18 @@
-"""Ensembles: work units, their execution, and a results file that loses nothing.
+"""Ensembles: the EDMD work unit, the one runner of every engine, and a results file that loses nothing.
 
 A *work unit* is one replica at one amplitude: prepare the bed from the
 replica's seed, tap it ``[tapping] taps`` times, return the per-tap arrays.
-:func:`run_unit` is a top-level function of plain data (the scene's canonical
-TOML text, the amplitude, the replica index and its seed), so it runs the same
-in this process, in a local process pool and on a Dask cluster, and its result
-is a pure function of its arguments: the same scene gives bitwise the same
-numbers whatever the executor, worker count or completion order.
+:func:`run_unit` (the EDMD engine's, :data:`EDMD`) is a top-level function of plain
+data (the scene's canonical TOML text, the amplitude, the replica index and its seed),
+so it runs the same in this process, in a local process pool and on a Dask cluster,
+and its result is a pure function of its arguments: the same scene gives bitwise the
+same numbers whatever the executor, worker count or completion order.
+
+:func:`run_ensemble` runs the units of any engine (:class:`edmd.engines.Engine`: EDMD
+here, LAMMPS and LIGGGHTS in ``validation/``) on any executor (:mod:`edmd.executors`,
+or the LAMMPS ``-partition`` one), with one store-opening and resume check
+(:func:`open_store`: the scene, the engine and its per-tap fields must be the file's),
+one progress bar and one interrupt path.
 
 Prepared beds depend on (scene, replica seed) only, never on the amplitude, so
 every amplitude of an ensemble starts from the same rho_0.
@@ -31,10 +37,12 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from edmd import budget
+from edmd.engines import PER_TAP, Engine
 from edmd.interrupts import sigint_flag
 from edmd.scene import Scene, SceneError, replica_seed
 
 __all__ = [
+    "EDMD",
     "ENGINE",
     "EnsembleError",
     "OutputExistsError",
@@ -46,12 +54,10 @@ __all__ = [
     "open_store",
     "close_store",
     "run_ensemble",
-    "snapshot_dir_for",
     "check_snapshot_dir",
 ]
 
 ENGINE = "edmd"
-PER_TAP = ("volumes", "bulk_volumes", "kinetic_energy", "events")
 
 
 def extra_fields(scene: Scene) -> tuple[str, ...]:
@@ -109,6 +115,9 @@ class RunSummary:
     failures: list = field(default_factory=list)  # (amplitude, replica, message) of units that raised
     unsettled: int = 0      # measurements that reached the interval cap with spheres awake
     measured: int = 0       # measurements made (taps + prepared beds)
+    engine: str = ENGINE
+    counts: str = "events"  # what ``events`` counts: the engine's word (LAMMPS: timesteps)
+    max_overlap: float = math.nan  # largest overlap of the run, diameters (soft-sphere engines)
 
     @property
     def events_per_second(self) -> float:
@@ -163,18 +172,18 @@ def _tap_kwargs(scene: Scene) -> dict:
 
 
 def run_unit(scene_text: str, amplitude: float, replica: int, seed: int,
-             snapshot_every: int = 0) -> dict[str, Any]:
+             snapshot_every: int = 0, source: str = "<work unit scene>") -> dict[str, Any]:
     """One replica at one amplitude: prepared bed -> all taps.
 
     Returns ``volumes, bulk_volumes, kinetic_energy`` (float64 [taps+1]),
     ``events`` (int64 [taps+1]), ``wall_seconds`` and, when ``snapshot_every``
     > 0, ``frames``: a list of ``(tap, positions, velocities, box)`` at taps
-    0, K, 2K, ... and the last tap.
+    0, K, 2K, ... and the last tap. ``source`` names the scene file in errors.
     """
     from edmd.protocol import run_taps
 
     t0 = time.perf_counter()
-    scene = Scene.loads(scene_text, source="<work unit scene>")
+    scene = Scene.loads(scene_text, source=source)
     sim = prepare_scene_bed(scene, seed)
     taps = scene.tapping.taps
     kw = _tap_kwargs(scene)
@@ -203,6 +212,11 @@ def run_unit(scene_text: str, amplitude: float, replica: int, seed: int,
     out["events"] = out["events"].astype(np.int64, copy=False)
     out["wall_seconds"] = time.perf_counter() - t0
     return out
+
+
+#: The EDMD engine: the event-driven hard-sphere code of this package.
+EDMD = Engine(name=ENGINE, version=engine_version, run_unit=run_unit, extra_fields=extra_fields,
+              trajectories=True, counts="events")
 
 
 # =========================================================================== the store
@@ -245,21 +259,23 @@ def state_fields(state: dict[str, np.ndarray], n: int) -> dict[str, tuple[tuple,
 
 def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False, force: bool = False,
                layout: str = "ensemble", metadata: dict | None = None, log: Callable = print,
-               trajectory_amplitude: float | None = None):
-    """Open the results file of ``scene`` for writing (taking its writer lock).
+               trajectory_amplitude: float | None = None, engine: Engine = EDMD):
+    """Open the results file of ``scene`` run by ``engine`` for writing (taking its writer lock).
 
-    * exists, ``resume``: reopened; a :class:`StoreError` if its scene differs; rows
-      that fail verification are logged and will be recomputed.
+    * exists, ``resume``: reopened; a :class:`StoreError` if it holds another engine's run,
+      another scene, or other per-tap fields than ``engine`` writes for this scene (checked
+      read-only first, so a refusal leaves the file untouched); rows that fail
+      verification are logged and will be recomputed.
     * exists, ``force``: a new file is built beside it and replaces it when the writer
       is closed with ``close()`` (the runners do so only when the run has succeeded;
       ``abandon()`` keeps the old file). With ``trajectory_amplitude`` (a trajectory
-      ``--force``) on a file of the same scene, only that trajectory is replaced.
+      ``--force``) on a file of the same scene and engine, only that trajectory is replaced.
     * exists, neither: :class:`OutputExistsError`, the file untouched.
     * missing: created (``resume`` on a missing file starts the run).
 
-    ``layout="ensemble"`` preallocates every amplitude's ensemble and, if the
-    scene has a ``[trajectory]`` table, its trajectories; ``"trajectory"``
-    preallocates only the trajectories (a 1x1 placeholder ensemble), for a
+    ``layout="ensemble"`` preallocates every amplitude's ensemble and, if the engine runs
+    trajectories and the scene has a ``[trajectory]`` table, its trajectories;
+    ``"trajectory"`` preallocates only the trajectories (a 1x1 placeholder ensemble), for a
     trajectory-only file.
     """
     from analysis.store import ResultsStore
@@ -269,9 +285,10 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
     if resume and force:
         raise EnsembleError("--resume and --force exclude each other")
     fields = preflight(scene)  # the scene first: an engine rejection names the scene, not the file
+    extras = tuple(engine.extra_fields(scene))
     if output.exists():
         if resume:
-            _check_same_scene(output, text)  # read-only first: a mismatch leaves the file untouched
+            _check_resumable(output, text, engine, extras, log)  # read-only: a refusal leaves the file
             store = ResultsStore.open_for_resume(output, scene_text=text)
             for msg in store.repaired:
                 log(f"tapsuite: warning: {msg}")
@@ -280,38 +297,42 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
             raise OutputExistsError(
                 f"{output} already exists; pass --resume to continue it or --force to replace it")
         if trajectory_amplitude is not None and not output.is_dir():
-            store = _replace_trajectory(output, float(trajectory_amplitude), text)
+            store = _replace_trajectory(output, float(trajectory_amplitude), text, engine)
             if store is not None:
                 return store, False
     elif resume:
         log(f"tapsuite: {output} does not exist yet; starting a new run")
     if output.is_dir():
         raise OutputExistsError(f"{output} is a directory: -o names the results file (HDF5); choose a file name")
-    trajectories = {a: scene.trajectory.taps for a in scene.trajectory_amplitudes()} or None
-    meta = {"created_by": "tapsuite", "engine": ENGINE, "layout": layout,
-            "replica_seed_rule": "SeedSequence(seed, spawn_key=(replica,)).generate_state(1, uint64)[0]",
-            "trajectory_replica": scene.trajectory.replica if scene.trajectory else None}
+    trajectories = ({a: scene.trajectory.taps for a in scene.trajectory_amplitudes()} or None
+                    if engine.trajectories else None)
+    meta = {"created_by": "tapsuite", "engine": engine.name, "layout": layout,
+            "replica_seed_rule": "SeedSequence(seed, spawn_key=(replica,)).generate_state(1, uint64)[0]"}
+    if engine.trajectories:
+        meta["trajectory_replica"] = scene.trajectory.replica if scene.trajectory else None
+    meta.update(engine.metadata(scene) if engine.metadata else {})
     meta.update(metadata or {})
     if layout == "ensemble":
         amps, reps, taps, seeds = list(scene.tapping.amplitudes), scene.ensemble.replicas, scene.tapping.taps, scene.replica_seeds()
     elif layout == "trajectory":
         if not trajectories:
-            raise EnsembleError(f"{scene.source}: the scene has no [trajectory] table")
+            raise EnsembleError(f"{scene.source}: the scene has no [trajectory] table" if engine.trajectories
+                                else f"the {engine.name} engine runs no trajectories")
         amps, reps, taps = list(trajectories), 1, 0
         seeds = np.array([replica_seed(scene.ensemble.seed, scene.trajectory.replica)], dtype=np.uint64)
     else:
         raise ValueError(f"layout must be 'ensemble' or 'trajectory', got {layout!r}")
     store = ResultsStore.create(
-        output, scene_text=text, engine=ENGINE, engine_version=engine_version(),
+        output, scene_text=text, engine=engine.name, engine_version=engine.version(),
         amplitudes=amps, replicas=reps, taps=taps, seeds=seeds,
         n_particles=scene.system.n_particles, box_lengths=scene.box_lengths,
-        trajectories=trajectories, force=force, metadata=meta, extra_per_tap=extra_fields(scene),
+        trajectories=trajectories, force=force, metadata=meta, extra_per_tap=extras,
         checkpoint_fields=fields if trajectories else None,
     )
     return store, False
 
 
-def _replace_trajectory(output: Path, amplitude: float, text: str):
+def _replace_trajectory(output: Path, amplitude: float, text: str, engine: Engine):
     """A trajectory ``--force``: a writer replacing only that trajectory of ``output``, or
     None when ``output`` is a trajectory-only file of another scene (replaced whole)."""
     from analysis.store import ResultsStore, StoreError, open_results
@@ -320,11 +341,11 @@ def _replace_trajectory(output: Path, amplitude: float, text: str):
         old = open_results(output)
     except StoreError:  # not a readable results file: there is no ensemble to keep
         return None
-    if old.scene_text == text:
+    if old.scene_text == text and old.engine == engine.name:
         return ResultsStore.replace_trajectory(output, amplitude, scene_text=text)
     if (old.metadata or {}).get("layout") == "trajectory":
         return None
-    raise StoreError(f"{output} holds an ensemble of another scene; a trajectory --force replaces only "
+    raise StoreError(f"{output} holds an ensemble of another scene or engine; a trajectory --force replaces only "
                      "the trajectory and never removes an ensemble: use the same scene and overrides, "
                      "another -o, or delete the file")
 
@@ -338,27 +359,38 @@ def close_store(store, complete: bool) -> None:
         store.abandon()
 
 
-def _check_same_scene(output: Path, text: str) -> None:
+def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str, ...], log: Callable) -> None:
+    """The one resume check: the file holds ``engine``'s run of this scene, with the per-tap
+    fields ``engine`` writes for it (a newer engine version is only a warning)."""
     from analysis.store import StoreError, open_results
 
-    stored = open_results(output).scene_text
-    if stored != text:
-        a, b = stored.splitlines(), text.splitlines()
+    stored = open_results(output)
+    if stored.engine != engine.name:
+        raise StoreError(f"cannot resume {output}: it holds a {stored.engine} run, not {engine.name}; "
+                         f"continue it with `tapsuite run {stored.engine} ...`, choose another -o, or pass "
+                         "--force to replace it")
+    if stored.scene_text != text:
+        a, b = stored.scene_text.splitlines(), text.splitlines()
         diff = next((f"line {i + 1}: stored {x!r}, given {y!r}" for i, (x, y) in
                      enumerate(zip(a + ["<end>"] * len(b), b + ["<end>"] * len(a))) if x != y), "")
         raise StoreError(f"cannot resume {output}: it holds a different scene ({diff}); "
                          "use the same scene and overrides, or --force to replace it")
-
-
-def snapshot_dir_for(output: str | os.PathLike) -> Path:
-    """Snapshots of ``run.h5`` go to ``run.snapshots/`` beside it."""
-    p = Path(output)
-    return p.with_name(p.stem + ".snapshots")
+    if tuple(stored.extra_names) != extras:
+        raise StoreError(f"cannot resume {output}: it holds the per-tap fields "
+                         f"{', '.join(stored.extra_names) or '(none)'} beyond {', '.join(PER_TAP)}, but "
+                         f"{engine.name} writes {', '.join(extras) or '(none)'} for this scene; "
+                         "choose another -o, or pass --force to replace it")
+    version = engine.version()
+    if stored.engine_version != version:
+        log(f"tapsuite: warning: {output} was started by {engine.name} {stored.engine_version}; "
+            f"continuing it with {engine.name} {version}")
 
 
 def check_snapshot_dir(scene: Scene, output: str | os.PathLike) -> None:
     """Before the store is created: a scene with snapshots needs ``OUT.snapshots`` to be a
     folder (or absent); a file of that name is bad input, and no empty OUT.h5 is left."""
+    from edmd.snapshots import snapshot_dir_for
+
     d = snapshot_dir_for(output)
     if scene.snapshots is not None and (d.exists() or d.is_symlink()) and not d.is_dir():
         raise OutputExistsError(
@@ -377,8 +409,7 @@ def _progress_bar(total: int, initial: int, quiet: bool, desc: str, unit: str):
 
 def pending_units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[float, int, int, int]]:
     """Missing units as (amplitude, replica, replica seed, snapshot every K taps or 0),
-    replica-major, so an interrupted run has every amplitude equally far. Both engines'
-    runners walk the same units."""
+    replica-major, so an interrupted run has every amplitude equally far."""
     snap = scene.snapshots
     snap_amps = set(scene.snapshot_amplitudes())
     for r in range(scene.ensemble.replicas):
@@ -390,29 +421,37 @@ def pending_units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[
             yield a, r, seed, every
 
 
-def _units(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[tuple[float, int], tuple]]:
-    text = scene.to_toml()
+def unit_tasks(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tuple[tuple[float, int], tuple]]:
+    """The executor tasks of the missing units: ``((A, replica), (scene_text, A, replica, seed,
+    snapshot_every, source))``, the arguments of every engine's ``run_unit``."""
+    text, source = scene.to_toml(), str(scene.source)
     for a, r, seed, every in pending_units(scene, completed):
-        yield (a, r), (text, a, r, seed, every)
+        yield (a, r), (text, a, r, int(seed), every, source)
 
 
-def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resume: bool = False,
-                 force: bool = False, quiet: bool = False, log: Callable = print,
+def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = EDMD, executor=None,
+                 resume: bool = False, force: bool = False, quiet: bool = False, log: Callable = print,
                  resume_hint: str | None = None, stop_after: int | None = None) -> RunSummary:
-    """Run every missing unit of ``scene`` into ``output``; see the module docstring.
+    """Run every missing unit of ``scene`` through ``engine`` into ``output``; see the module docstring.
 
     ``executor`` defaults to a serial one. ``stop_after`` (tests, benchmarks)
     ends the run after that many newly written units, as an interruption would.
-    Raises :class:`Interrupted` on Ctrl-C after closing the file cleanly.
+    Raises :class:`Interrupted` on Ctrl-C after closing the file cleanly, the engine's
+    ``fatal`` errors (and :class:`SceneError`) at once, and :class:`UnitsFailed` at the end
+    when other unit errors occurred (every other unit was run and written).
     """
     from edmd.executors import SerialExecutor
-    from edmd.snapshots import bed_box, snapshot_path, write_dump
+    from edmd.snapshots import snapshot_dir_for, write_frames
 
+    if engine.check is not None:
+        engine.check(scene)  # the engine's own scene table, before any file or work
+    own = executor is None
     executor = executor or SerialExecutor()
     check_snapshot_dir(scene, output)
-    budget.check_run(scene, output, resume=resume)  # absurd sizes refused before any seed or file
-    store, resumed = open_store(scene, output, resume=resume, force=force, log=log)
+    budget.check_run(scene, output, engine=engine.name, resume=resume)  # absurd sizes refused before any file
+    store, resumed = open_store(scene, output, resume=resume, force=force, log=log, engine=engine)
     complete = False
+    fields = engine.fields(scene)
     try:
         if resumed and (store.replicas != scene.ensemble.replicas or store.taps != scene.tapping.taps):
             raise OutputExistsError(  # bad input (exit 2): the file holds something else
@@ -425,25 +464,32 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
         if snapdir is not None:
             snapdir.mkdir(parents=True, exist_ok=True)
         summary = RunSummary(output=str(output), units_total=total, units_done_before=before, units_run=0,
-                             wall_seconds=0.0, events=0, taps=0, executor=executor.description)
+                             wall_seconds=0.0, events=0, taps=0, executor=executor.description,
+                             engine=engine.name, counts=engine.counts)
         if before == total:
             log(f"tapsuite: {output}: all {total} units already complete")
             complete = True
             return summary
-        log(f"tapsuite: {total - before} of {total} units to run "
-            f"({len(scene.tapping.amplitudes)} amplitudes x {scene.ensemble.replicas} replicas, "
+        who = "" if engine is EDMD else f"{engine.name}, "
+        log(f"tapsuite: {total - before} of {total} units to run ({who}"
+            f"{len(scene.tapping.amplitudes)} amplitudes x {scene.ensemble.replicas} replicas, "
             f"{scene.tapping.taps} taps, N = {scene.system.n_particles}) on {executor.description}")
+        if snapdir is not None and not getattr(executor, "writes_snapshots", True):
+            log(f"tapsuite: {executor.description} writes no snapshots; run on another executor for "
+                "the [snapshots] of this scene")
         bar = _progress_bar(total, before, quiet, "replicas", "unit")
         failures: list = []
+        stops = (SceneError,) + tuple(engine.fatal)
         t0 = time.perf_counter()
         with sigint_flag() as stop:
             try:
-                for (a, r), res, err in executor.imap_unordered(run_unit, _units(scene, completed)):
+                for (a, r), res, err in executor.imap_unordered(engine.run_unit, unit_tasks(scene, completed)):
                     if err is not None:
-                        if isinstance(err, SceneError):  # the scene itself is wrong: stop now
+                        if isinstance(err, stops):  # the scene itself is wrong for every unit: stop now
                             raise err
                         failures.append((a, r, f"{type(err).__name__}: {err}"))
-                        msg = f"tapsuite: unit A={a:g} replica {r} failed: {type(err).__name__}: {str(err)[:300]}"
+                        msg = (f"tapsuite: {engine.name} unit A={a:g} replica {r} failed: "
+                               f"{type(err).__name__}: {str(err)[:300]}")
                         if bar.disable:
                             log(msg)
                         else:
@@ -452,20 +498,20 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
                             raise KeyboardInterrupt
                         continue
                     frames = res.pop("frames", None)
-                    if frames:
-                        path = snapshot_path(snapdir, a, r)
-                        write_dump(path, [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
-                        summary.snapshot_files.append(path)
-                    store.write_replica(a, r, **{k: res[k] for k in PER_TAP + extra_fields(scene)})
+                    if frames and snapdir is not None:
+                        summary.snapshot_files.append(write_frames(snapdir, a, r, frames))
+                    store.write_replica(a, r, **{k: res[k] for k in fields})
                     summary.units_run += 1
                     if "settled" in res:
                         summary.unsettled += unsettled_taps(res["settled"])
                         summary.measured += len(res["settled"])
+                    if "max_overlap" in res:
+                        summary.max_overlap = float(np.nanmax([summary.max_overlap, *np.asarray(res["max_overlap"])]))
                     summary.events += int(np.sum(res["events"][1:]))
                     summary.taps += scene.tapping.taps
                     summary.wall_seconds = time.perf_counter() - t0
                     bar.update(1)
-                    bar.set_postfix_str(f"{summary.events_per_second:.3g} events/s", refresh=False)
+                    bar.set_postfix_str(f"{summary.events_per_second:.3g} {engine.counts}/s", refresh=False)
                     if stop_after is not None and summary.units_run >= stop_after:
                         break
                     if stop.is_set():  # the KeyboardInterrupt itself may have been swallowed
@@ -484,10 +530,8 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
             except Exception as exc:
                 bar.close()
                 executor.close(cancel=True)
-                if isinstance(exc, SceneError):  # the engine rejected the scene: name the real file
-                    raise SceneError(str(exc).replace("<work unit scene>", str(scene.source))) from None
                 from analysis.store import StoreError
-                if isinstance(exc, (EnsembleError, StoreError)):
+                if isinstance(exc, stops + (EnsembleError, StoreError)):
                     raise
                 raise EnsembleError(f"a work unit failed ({type(exc).__name__}: {exc}); "
                                     f"{before + summary.units_run} of {total} units are in {output}") from exc
@@ -506,4 +550,6 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, executor=None, resu
         complete = before + summary.units_run == total
         return summary
     finally:
+        if own:
+            executor.close()
         close_store(store, complete)

@@ -20,11 +20,12 @@ that z is open: :func:`validation.structure.load_dump_open_z`.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import IO, Sequence
 
 import numpy as np
 
-__all__ = ["write_dump_frame", "write_dump", "bed_box", "snapshot_path"]
+__all__ = ["write_dump_frame", "write_dump", "bed_box", "snapshot_path", "snapshot_dir_for", "write_frames"]
 
 
 def write_dump_frame(
@@ -117,3 +118,18 @@ def write_dump(path: str | os.PathLike, frames, *, boundary=("pp", "pp", "fm")) 
 def snapshot_path(directory: str | os.PathLike, amplitude: float, replica: int) -> str:
     """``DIR/A{amplitude}_r{replica:06d}.dump`` (amplitude written with ``repr``)."""
     return os.path.join(os.fspath(directory), f"A{float(amplitude)!r}_r{int(replica):06d}.dump")
+
+
+def snapshot_dir_for(output: str | os.PathLike) -> Path:
+    """The one rule: snapshots of the results file ``run.h5`` go to ``run.snapshots/`` beside it
+    (every engine's runner writes there; the comparison and the demo read there)."""
+    p = Path(output)
+    return p.with_name(p.stem + ".snapshots")
+
+
+def write_frames(directory: str | os.PathLike, amplitude: float, replica: int, frames) -> str:
+    """Write a unit's ``frames`` ``[(tap, positions, velocities, box), ...]`` (box as ``sim.box``)
+    to its :func:`snapshot_path` in ``directory``; returns the path."""
+    path = snapshot_path(directory, amplitude, replica)
+    write_dump(path, [(tap, pos, *bed_box(box, pos), vel) for tap, pos, vel, box in frames])
+    return path

@@ -26,7 +26,8 @@ from typing import Callable
 
 import numpy as np
 
-from edmd.ensemble import (PER_TAP, EnsembleError, Interrupted, RunSummary, _progress_bar, _tap_kwargs,
+from edmd.engines import PER_TAP
+from edmd.ensemble import (EnsembleError, Interrupted, RunSummary, _progress_bar, _tap_kwargs,
                            checkpoint_state, close_store, open_store, prepare_scene_bed, unsettled_taps)
 from edmd import budget
 from edmd.interrupts import sigint_flag

@@ -2,7 +2,7 @@
 
 ::
 
-    tapsuite run {edmd|lammps} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --partitions W] [--resume | --force]
+    tapsuite run {edmd|lammps|liggghts} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --partitions W] [--resume | --force]
                                       [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
     tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T] [-q]
     tapsuite demo [-o DIR] [--workers N] [--force] [-q]
@@ -135,7 +135,9 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     def common(q, *, ensemble_overrides=True):
-        q.add_argument("engine", choices=("edmd", "lammps"), help="simulation engine")
+        from tapsuite.engines import ENGINES
+
+        q.add_argument("engine", choices=tuple(ENGINES), help="simulation engine")
         q.add_argument("scene", help="scene file (TOML)")
         q.add_argument("-o", "--output", required=True, help="results file (HDF5)")
         g = q.add_mutually_exclusive_group()
@@ -308,6 +310,7 @@ def _announce_estimate(scene, args, log, *, layout: str, engine: str) -> None:
 def _cmd_run(args, argv) -> int:
     from edmd.ensemble import run_ensemble
     from edmd.executors import make_executor
+    from tapsuite.engines import get_engine
 
     scene = _load_scene(args)
     _output_file(args.output)
@@ -318,27 +321,26 @@ def _cmd_run(args, argv) -> int:
         raise ValueError(f"--partitions must be >= 1 LAMMPS worlds, got {args.partitions}")
     if args.connect_timeout is not None and not args.connect_timeout > 0:
         raise ValueError(f"--connect-timeout must be > 0 seconds, got {args.connect_timeout}")
-    if args.engine == "lammps":
-        try:
-            from validation.lammps_ensemble import run_lammps_ensemble
-            from validation.lammps_scene import lammps_setup
-        except ImportError as exc:
-            raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
-        lammps_setup(scene)  # validation/ validates the [lammps] table: errors name file and key
-        _announce_estimate(scene, args, log, layout="ensemble", engine="lammps")
-        with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
-            s = run_lammps_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
-                                    log=log, partitions=args.partitions)
-        _final(f"tapsuite: wrote {s.output}: {s.units_run} LAMMPS units in {s.wall_seconds:.1f} s")
-        return EXIT_OK
-    if args.partitions is not None:
+    if args.partitions is not None and args.engine != "lammps":
         raise ValueError("--partitions is for the lammps engine only")
-    _announce_estimate(scene, args, log, layout="ensemble", engine="edmd")
-    with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout) as ex:
-        summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
-                               quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
-    _final(f"tapsuite: wrote {summary.output}: {summary.units_run} units in {summary.wall_seconds:.1f} s "
-        f"({summary.taps_per_second:.3g} taps/s, {summary.events_per_second:.3g} events/s)")
+    engine = get_engine(args.engine)
+    if engine.check is not None:
+        engine.check(scene)  # the engine's own scene table: errors name file and key
+    _announce_estimate(scene, args, log, layout="ensemble", engine=engine.name)
+    if args.partitions is not None:
+        from validation.lammps_partition import PartitionExecutor
+
+        executor = PartitionExecutor(args.partitions)
+    else:
+        executor = make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout)
+    with executor as ex:
+        summary = run_ensemble(scene, args.output, engine=engine, executor=ex, resume=args.resume,
+                               force=args.force, quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+    overlap = (f", largest overlap {summary.max_overlap:.3g} diameters"
+               if summary.units_run and math.isfinite(summary.max_overlap) else "")
+    _final(f"tapsuite: wrote {summary.output}: {summary.units_run} {engine.name} units in "
+           f"{summary.wall_seconds:.1f} s ({summary.taps_per_second:.3g} taps/s, "
+           f"{summary.events_per_second:.3g} {summary.counts}/s{overlap})")
     _warn_unsettled(summary, scene)
     return EXIT_OK
 

@@ -66,7 +66,8 @@ def find_scene(name: str = "demo.toml") -> Path:
 def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = None,
              scene_path: str | Path | None = None, force: bool = False, quiet: bool = False,
              lammps: bool = True) -> dict:
-    from edmd.ensemble import UnitsFailed, run_ensemble, snapshot_dir_for
+    from edmd.ensemble import UnitsFailed, run_ensemble
+    from edmd.snapshots import snapshot_dir_for
     from edmd.executors import make_executor
     from edmd.scene import Scene
     from edmd.trajectory import run_trajectory

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from analysis.store import StoreError, open_results
-import edmd.ensemble
-from edmd.ensemble import EnsembleError, OutputExistsError, UnitsFailed, run_ensemble, run_unit
+import dataclasses
+
+from edmd.ensemble import EDMD, EnsembleError, OutputExistsError, UnitsFailed, run_ensemble, run_unit
 from edmd.executors import PoolExecutor, SerialExecutor
 from edmd.scene import Scene, SceneError
 from tiny_scene import TINY_PHYSICS
@@ -188,18 +189,16 @@ def test_a_failing_unit_does_not_stop_the_others_and_resume_retries_it(reference
     s = tiny()
     out = tmp_path / "fail.h5"
 
-    def flaky(scene_text, amplitude, replica, seed, snapshot_every=0):
+    def flaky(scene_text, amplitude, replica, seed, snapshot_every=0, source=""):
         if (amplitude, replica) == (4.0, 1):
             raise RuntimeError("engine trouble")
-        return run_unit(scene_text, amplitude, replica, seed, snapshot_every)
+        return run_unit(scene_text, amplitude, replica, seed, snapshot_every, source)
 
-    monkeypatch.setattr(edmd.ensemble, "run_unit", flaky)
     with pytest.raises(UnitsFailed, match=r"1 of 6 units failed .*A=4 replica 1: RuntimeError: engine trouble") as info:
-        run_ensemble(s, out, quiet=True, log=lambda m: None)
+        run_ensemble(s, out, engine=dataclasses.replace(EDMD, run_unit=flaky), quiet=True, log=lambda m: None)
     assert info.value.failures == [(4.0, 1, "RuntimeError: engine trouble")]
     r = open_results(out)
     assert r.completed(2.0).all() and r.completed(4.0).tolist() == [True, False, True]
     assert np.isnan(r.volumes(4.0)[1]).all()
-    monkeypatch.undo()
     assert run_ensemble(s, out, resume=True, quiet=True, log=lambda m: None).units_run == 1
     assert_same(arrays(out, s), arrays(reference, s))

@@ -3,12 +3,17 @@
 import numpy as np
 import pytest
 
-from analysis.store import StoreError, open_results
-from edmd.ensemble import prepare_scene_bed
+from analysis.store import open_results
+from edmd.ensemble import OutputExistsError, prepare_scene_bed, run_ensemble
 from edmd.executors import PoolExecutor
 from edmd.scene import Scene, replica_seed
-from validation.lammps_ensemble import EXTRA_PER_TAP, run_lammps_ensemble
+from validation.lammps_adapter import EXTRA_PER_TAP, LAMMPS
+from validation.lammps_partition import PartitionExecutor
 from validation.lammps_scene import TimestepGuardError
+
+
+def run_lammps_ensemble(scene, out, **kw):
+    return run_ensemble(scene, out, engine=LAMMPS, quiet=True, **kw)
 
 SCENE = """
 [system]
@@ -50,7 +55,8 @@ def full_run(scene, tmp_path_factory):
 
 def test_store_holds_the_lammps_ensemble(scene, full_run):
     out, summary = full_run
-    assert summary.units_run == 4 and not summary.failures
+    assert summary.units_run == 4 and not summary.failures and summary.counts == "timesteps"
+    assert 0 < summary.max_overlap < 0.05
     res = open_results(out)
     assert res.engine == "lammps" and res.engine_version.startswith("2025")
     assert set(EXTRA_PER_TAP) <= set(res.extra_names)
@@ -74,7 +80,7 @@ def test_resume_gives_the_uninterrupted_numbers(scene, full_run, tmp_path):
     out = tmp_path / "resumed.h5"
     s1 = run_lammps_ensemble(scene, out, stop_after=1, log=lambda *a: None)
     assert s1.units_run == 1
-    with pytest.raises(StoreError, match="already exists"):
+    with pytest.raises(OutputExistsError, match="already exists"):
         run_lammps_ensemble(scene, out, log=lambda *a: None)
     s2 = run_lammps_ensemble(scene, out, resume=True, log=lambda *a: None)
     assert s2.units_done_before == 1 and s2.units_run == 3
@@ -106,7 +112,7 @@ def test_partition_worlds_under_mpirun_give_the_in_process_numbers(scene, full_r
     # 2 LAMMPS -partition worlds of one mpirun job; same inputs, printed with %.17g
     ref = open_results(full_run[0])
     out = tmp_path / "partitions.h5"
-    s = run_lammps_ensemble(scene, out, partitions=2, log=lambda *a: None)
+    s = run_lammps_ensemble(scene, out, executor=PartitionExecutor(2), log=lambda *a: None)
     assert s.units_run == 4
     res = open_results(out)
     for a in scene.tapping.amplitudes:
@@ -126,7 +132,7 @@ def test_an_error_in_one_partition_world_surfaces_and_does_not_hang(tmp_path):
     soft = Scene.loads(SCENE.format(extra="max_overlap_fraction = 0.01").replace(
         "contact_time = 1e-2", "contact_time = 0.2"), source="soft.toml")
     with pytest.raises(OverlapGuardError, match=r"max_overlap_fraction = 0.01 \(soft.toml\)"):
-        run_lammps_ensemble(soft, tmp_path / "soft.h5", partitions=2, log=lambda *a: None)
+        run_lammps_ensemble(soft, tmp_path / "soft.h5", executor=PartitionExecutor(2), log=lambda *a: None)
 
 
 def test_overlap_guard_in_a_worker_names_the_scene_file(tmp_path):

@@ -77,7 +77,8 @@ def test_ensemble_snapshots_match_the_stored_volumes_and_do_not_change_results(t
     """Snapshot replicas run in chunks of `every` taps; their volumes must be bitwise those of a
     run without snapshots, and each frame's shrink-wrapped box is the stored volume's height."""
     from analysis.store import open_results
-    from edmd.ensemble import run_ensemble, snapshot_dir_for
+    from edmd.ensemble import run_ensemble
+    from edmd.snapshots import snapshot_dir_for
     from edmd.scene import Scene
 
     text = """

@@ -212,12 +212,15 @@ restitution = 0.8
 @pytest.mark.parametrize("fault", ["unit fails", "interrupted"])
 def test_lammps_force_with_a_fault_leaves_the_old_file_bitwise_intact(tmp_path, monkeypatch, fault):
     pytest.importorskip("lammps")
-    import validation.lammps_ensemble as le
+    import dataclasses
+
+    from edmd.ensemble import Interrupted, UnitsFailed, run_ensemble
     from edmd.scene import Scene
+    from validation.lammps_adapter import LAMMPS
 
     calls = []
 
-    def unit(text, a, r, seed, source, every):  # no LAMMPS: the runner's store handling is under test
+    def unit(text, a, r, seed, every, source):  # no LAMMPS: the runner's store handling is under test
         calls.append((a, r))
         if len(calls) == 3:
             if fault == "interrupted":
@@ -225,14 +228,13 @@ def test_lammps_force_with_a_fault_leaves_the_old_file_bitwise_intact(tmp_path, 
             raise RuntimeError("engine failure")
         t = np.arange(3.0)
         return {"frames": None, "volumes": 100 + t, "bulk_volumes": 90 + t, "kinetic_energy": t,
-                "events": np.arange(3), "max_overlap": 0 * t, "tapped": t, "edmd_volume0": 100.0}
+                "events": np.arange(3), "max_overlap": 0 * t, "tapped": t}
 
-    monkeypatch.setattr(le, "run_lammps_unit", unit)
     out = tmp_path / "lammps.h5"
     out.write_bytes(b"the old results")
-    with pytest.raises(KeyboardInterrupt if fault == "interrupted" else le.LammpsUnitsFailed):
-        le.run_lammps_ensemble(Scene.loads(LAMMPS_SCENE, source="l.toml"), out, force=True,
-                               log=lambda *a: None)
+    with pytest.raises(Interrupted if fault == "interrupted" else UnitsFailed):
+        run_ensemble(Scene.loads(LAMMPS_SCENE, source="l.toml"), out, engine=dataclasses.replace(LAMMPS, run_unit=unit),
+                     force=True, quiet=True, log=lambda *a: None)
     assert out.read_bytes() == b"the old results" and leftovers(tmp_path) == []
 
 

@@ -65,7 +65,8 @@ def test_a_file_without_unit_attributes_still_opens(tmp_path):
 def test_stored_units_describe_the_stored_numbers(tmp_path):
     """kinetic_energy is the total 1/2 sum m v^2 of the measured state (not per sphere) and the
     volume is Lx Ly (max z + 1/2): checked against the snapshot of the same measurements."""
-    from edmd.ensemble import run_ensemble, snapshot_dir_for
+    from edmd.ensemble import run_ensemble
+    from edmd.snapshots import snapshot_dir_for
     from edmd.scene import Scene
     from validation.structure import load_dump
 

@@ -269,7 +269,7 @@ def test_edmd_against_lammps_on_paired_beds(tmp_path):
     # a real, tiny cross-check: both engines from the same prepared beds
     from edmd.ensemble import run_ensemble
     from edmd.scene import Scene
-    from validation.lammps_ensemble import run_lammps_ensemble
+    from validation.lammps_adapter import LAMMPS
 
     scene = Scene.loads("""
 [system]
@@ -300,7 +300,7 @@ restitution = 0.8
 """, source="cross.toml")
     e_path, l_path = tmp_path / "edmd.h5", tmp_path / "lammps.h5"
     run_ensemble(scene, e_path, quiet=True, log=lambda *a: None)
-    run_lammps_ensemble(scene, l_path, log=lambda *a: None)
+    run_ensemble(scene, l_path, engine=LAMMPS, quiet=True, log=lambda *a: None)
     res = write_comparison(e_path, l_path, tmp_path / "cmp", tail=2)
     assert res["paired"]
     rows = [r for r in res["rows"] if r["measure"] == "volume"]

@@ -1,4 +1,4 @@
-"""The LAMMPS soft-sphere cross-check of the EDMD engine (imports edmd and analysis).
+"""The soft-sphere cross-checks of the EDMD engine, LAMMPS and LIGGGHTS (imports edmd and analysis).
 
 Modules:
 
@@ -10,9 +10,11 @@ Modules:
 * :mod:`validation.lammps_data` -- LAMMPS data files from prepared beds.
 * :mod:`validation.lammps_engine` -- one replica through LAMMPS (:func:`run_lammps_taps`).
 * :mod:`validation.calibration` -- restitution and bounce-height calibration.
-* :mod:`validation.lammps_ensemble` -- the LAMMPS ensemble into the results store
-  (executors of :mod:`edmd.executors`, or ``-partition`` worlds of
-  :mod:`validation.lammps_partition`), resumable.
+* :mod:`validation.lammps_adapter` -- the LAMMPS engine (an :class:`edmd.engines.Engine`,
+  run by ``edmd.ensemble.run_ensemble`` on the executors of :mod:`edmd.executors` or as
+  ``-partition`` worlds, :class:`validation.lammps_partition.PartitionExecutor`).
+* :mod:`validation.liggghts_engine` -- one replica through LIGGGHTS 3.8;
+  :mod:`validation.liggghts_adapter` -- the LIGGGHTS engine.
 * :mod:`validation.compare` -- engine-vs-engine report; :mod:`validation.structure` --
   g(r) (MDAnalysis) and phi(z) from snapshots.
 * :mod:`validation.sweep` -- the measured speed/accuracy grid and its Pareto front.

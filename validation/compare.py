@@ -174,7 +174,9 @@ class EngineComparison:
                  labels: tuple[str, str] | None = None, snapshots="auto", allow_different: bool = False):
         self.a_path, self.b_path = Path(a), Path(b)
         if snapshots == "auto":
-            snapshots = tuple(p.with_name(p.stem + ".snapshots") for p in (self.a_path, self.b_path))
+            from edmd.snapshots import snapshot_dir_for
+
+            snapshots = tuple(snapshot_dir_for(p) for p in (self.a_path, self.b_path))
         self.snapshots = None if snapshots is None else tuple(Path(d) for d in snapshots)
         self.tail = tail
         self.alpha = alpha

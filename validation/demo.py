@@ -34,7 +34,7 @@ def _high_speed_e(restitution) -> float:
 
 def lammps_leg_scene(scene, *, amplitudes=None, replicas: int = 4, taps: int = 10):
     """The demo scene cut down to the LAMMPS leg (and given a [lammps] table if it has none)."""
-    from edmd.scene import Scene
+    from edmd.scene_variant import scene_variant
 
     table = dict(scene.lammps) if scene.lammps else dict(DEFAULT_LAMMPS)
     if scene.restitution.get("law") != "constant" and "restitution" not in table:
@@ -49,11 +49,10 @@ def lammps_leg_scene(scene, *, amplitudes=None, replicas: int = 4, taps: int = 1
         keep_a = tuple(a for a in scene.snapshot_amplitudes() if a in amps)
         snaps = (dataclasses.replace(snaps, replicas=keep_r, amplitudes=keep_a)
                  if keep_r and keep_a else None)
-    cut = dataclasses.replace(
-        scene, tapping=dataclasses.replace(scene.tapping, amplitudes=amps, taps=int(taps)),
+    return scene_variant(
+        scene, "LAMMPS leg", tapping=dataclasses.replace(scene.tapping, amplitudes=amps, taps=int(taps)),
         ensemble=dataclasses.replace(scene.ensemble, replicas=int(replicas)),
         trajectory=None, snapshots=snaps, lammps=table)
-    return Scene.loads(cut.to_toml(), source=f"{scene.source} [LAMMPS leg]")
 
 
 def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: int = 4,
@@ -63,8 +62,11 @@ def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: in
     Returns the comparison results (see :class:`validation.compare.EngineComparison`);
     the report is in ``outdir/comparison/``.
     """
+    from edmd.ensemble import run_ensemble
+    from edmd.snapshots import snapshot_dir_for
+
     from .compare import write_comparison
-    from .lammps_ensemble import run_lammps_ensemble
+    from .lammps_adapter import LAMMPS
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -72,9 +74,8 @@ def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: in
     store = out / "lammps.h5"
     log(f"tapsuite demo: LAMMPS leg: {replicas} replicas x {len(leg.tapping.amplitudes)} "
         f"amplitudes x {taps} taps (contact_time {leg.lammps.get('contact_time')})")
-    run_lammps_ensemble(leg, store, executor=executor, force=True, log=log)
-    edmd_snaps = Path(edmd_results).with_name(Path(edmd_results).stem + ".snapshots")
-    lammps_snaps = store.with_name(store.stem + ".snapshots")
+    run_ensemble(leg, store, engine=LAMMPS, executor=executor, force=True, quiet=True, log=log)
+    edmd_snaps, lammps_snaps = snapshot_dir_for(edmd_results), snapshot_dir_for(store)
     snapshots = (edmd_snaps, lammps_snaps) if edmd_snaps.is_dir() and lammps_snaps.is_dir() else None
     # the leg is the EDMD scene cut down (fewer replicas, taps, amplitudes): the scenes differ by
     # design, so the comparison is allowed and says so (a warning at the top of its report)

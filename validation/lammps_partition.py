@@ -9,12 +9,19 @@ line per tap into its own log, which is parsed here.
 A LAMMPS error in any world aborts the MPI job; the error is raised as a Python error
 with the failing world's LAMMPS message. A ``timeout`` bounds the job, so a stuck MPI
 launch can never hang the caller.
+
+:class:`PartitionExecutor` makes this an executor of the one ensemble runner
+(``run_ensemble(scene, out, engine=LAMMPS, executor=PartitionExecutor(W))``,
+``tapsuite run lammps ... --partitions W``): the LAMMPS engine's units W at a time, each
+batch one ``mpirun -np W`` job. It writes no snapshots (the runner says so).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +33,7 @@ from .lammps_engine import driver_variables, inputs_dir, lammps_failure
 from .lammps_runtime import LammpsError, lmp_executable, mpirun_executable
 from .lammps_scene import LammpsParams
 
-__all__ = ["WorldSpec", "run_partitioned"]
+__all__ = ["WorldSpec", "run_partitioned", "PartitionExecutor"]
 
 
 @dataclass(frozen=True)
@@ -102,3 +109,67 @@ def run_partitioned(worlds: list[WorldSpec], *, params: LammpsParams, restitutio
         raise LammpsError(f"the -partition job failed (exit {out.returncode}): "
                           f"{(out.stdout + out.stderr)[-1500:]}")
     return [_parse(lg, taps) for lg in logs]
+
+
+class PartitionExecutor:
+    """An executor (``edmd.executors`` protocol) of the LAMMPS engine's units as ``-partition``
+    worlds: W units at a time, one ``mpirun -np W`` job per batch. Same numbers as the
+    in-process units to a few ulp (the measures come from LAMMPS' variable parser)."""
+
+    writes_snapshots = False
+
+    def __init__(self, partitions: int, *, timeout: float = 3600.0):
+        if isinstance(partitions, bool) or not isinstance(partitions, int) or partitions < 1:
+            raise ValueError(f"partitions must be an integer >= 1, not {partitions!r}")
+        self.workers = self.partitions = partitions
+        self.timeout = float(timeout)
+        self.description = f"{partitions} LAMMPS -partition world{'s' if partitions != 1 else ''} (mpirun)"
+
+    def imap_unordered(self, fn, tasks):
+        from .lammps_adapter import run_lammps_unit
+
+        if fn is not run_lammps_unit:
+            raise ValueError("the -partition executor runs the lammps engine's units only "
+                             f"(asked to run {getattr(fn, '__qualname__', fn)!r})")
+        tasks = iter(tasks)
+        with tempfile.TemporaryDirectory(prefix="tapsuite-partitions-") as tmp:
+            for i in itertools.count():
+                batch = list(itertools.islice(tasks, self.partitions))
+                if not batch:
+                    return
+                try:
+                    results = self._batch([args for _, args in batch], Path(tmp) / f"batch{i}")
+                except Exception as exc:  # noqa: BLE001 - the MPI job failed: every world of it
+                    for key, _ in batch:
+                        yield key, None, exc
+                    continue
+                for (key, _), res in zip(batch, results):
+                    yield key, res, None
+
+    def _batch(self, units: list[tuple], workdir: Path) -> list[dict]:
+        from edmd.ensemble import prepare_scene_bed
+        from edmd.scene import Scene
+
+        from .lammps_engine import export_bed
+        from .lammps_scene import lammps_setup
+
+        text, *_, source = units[0]
+        scene = Scene.loads(text, source=source)
+        setup = lammps_setup(scene)
+        workdir.mkdir(parents=True, exist_ok=True)
+        worlds = []
+        for _, a, r, seed, _, _ in units:
+            sim = prepare_scene_bed(scene, seed)
+            worlds.append(WorldSpec(export_bed(sim, workdir / f"A{a!r}-r{r}.data"), a))
+        return run_partitioned(worlds, params=setup.params, restitution=setup.restitution,
+                               taps=setup.taps, interval=setup.interval, layer_height=setup.layer_height,
+                               gravity=setup.gravity, workdir=workdir, timeout=self.timeout)
+
+    def close(self, cancel: bool = False) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close(cancel=exc[0] is not None)

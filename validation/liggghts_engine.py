@@ -118,12 +118,14 @@ def configuration_overlap(x: np.ndarray, box: tuple[float, float]) -> float:
 def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params: LammpsParams,
                       restitution: float, taps: int, interval: float, layer_height: float = 1.0,
                       gravity: float = 1.0, timeout: float | None = 3600.0,
-                      workdir: str | os.PathLike | None = None) -> LammpsTapSeries:
+                      workdir: str | os.PathLike | None = None, snapshot_every: int = 0) -> LammpsTapSeries:
     """Run ``taps`` taps of ``amplitude`` on the bed of ``data_file`` in LIGGGHTS (module doc).
 
     Returns the LAMMPS leg's series type with ``meta["engine"] = "liggghts"``. ``workdir``
     (default: a temporary folder, removed afterwards) receives the input's output files and
     LIGGGHTS' log; a run longer than ``timeout`` seconds is killed and reported.
+    ``snapshot_every`` = K > 0 keeps frames ``(tap, positions, velocities, box)`` at taps 0, K,
+    2K, ... and the last in ``series.frames``, as the LAMMPS leg does.
     """
     if isinstance(taps, bool) or not isinstance(taps, int) or taps < 0:
         raise ValueError(f"taps must be an integer >= 0, not {taps!r}")
@@ -184,7 +186,7 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
                 tail = "\n".join((log or run.stdout + run.stderr).strip().splitlines()[-5:])
                 raise LiggghtsError(f"LIGGGHTS exited with status {run.returncode}: "
                                     + (found[-1] if found else f"no ERROR line; its last lines:\n{tail}"))
-        series = _collect(out, taps, n, x0, v0, box)
+        series = _collect(out, taps, n, x0, v0, box, int(snapshot_every))
     finally:
         if own:
             shutil.rmtree(out, ignore_errors=True)
@@ -204,8 +206,16 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
     return series
 
 
-def _collect(out: Path, taps: int, n: int, x0: np.ndarray, v0: np.ndarray, box) -> LammpsTapSeries:
+def _collect(out: Path, taps: int, n: int, x0: np.ndarray, v0: np.ndarray, box,
+             snapshot_every: int = 0) -> LammpsTapSeries:
     lx, ly = box
+    frames = []
+
+    def keep(i, x, v):
+        if snapshot_every > 0 and (i % snapshot_every == 0 or i == taps):
+            frames.append((i, x, v, (lx, ly, None)))
+
+    keep(0, x0, v0)
     vols, bulk, ke, ovl = (np.full(taps + 1, np.nan) for _ in range(4))
     steps = np.zeros(taps + 1, dtype=np.int64)
     tapped = np.zeros(taps + 1, dtype=np.int64)
@@ -227,4 +237,5 @@ def _collect(out: Path, taps: int, n: int, x0: np.ndarray, v0: np.ndarray, box) 
             vols[i], bulk[i] = lx * ly * (float(x[:, 2].max()) + 0.5), lx * ly * 2.0 * float(x[:, 2].mean())
             ke[i] = 0.5 * float(np.sum(v * v))
             ovl[i] = max(ovl[i], configuration_overlap(x, box))
-    return LammpsTapSeries(vols, bulk, ke, steps, ovl, tapped, x0, {})
+            keep(i, x, v)
+    return LammpsTapSeries(vols, bulk, ke, steps, ovl, tapped, x0, {}, frames)

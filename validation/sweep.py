@@ -47,7 +47,8 @@ class SweepPoint:
 
 
 def _variant(scene, *, lammps=None, interval=None, settling=None, restitution=None, name="variant"):
-    from edmd.scene import Scene, SettlingSpec
+    from edmd.scene import SettlingSpec
+    from edmd.scene_variant import scene_variant
 
     tapping = scene.tapping
     if interval is not None:
@@ -55,10 +56,9 @@ def _variant(scene, *, lammps=None, interval=None, settling=None, restitution=No
     rule = scene.settling
     if settling is not None and settling != rule.rule:  # another rule, with its defaults
         rule = SettlingSpec(rule=settling, params={})
-    new = dataclasses.replace(scene, tapping=tapping, settling=rule,
-                              lammps=dict(scene.lammps or {}, **(lammps or {})),
-                              restitution=dict(restitution) if restitution is not None else scene.restitution)
-    return Scene.loads(new.to_toml(), source=f"{scene.source} [{name}]")
+    return scene_variant(scene, name, tapping=tapping, settling=rule,
+                         lammps=dict(scene.lammps or {}, **(lammps or {})),
+                         restitution=dict(restitution) if restitution is not None else scene.restitution)
 
 
 def sweep_points(scene, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 / 10, 1 / 20, 1 / 50),
@@ -128,7 +128,7 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
     """Run the grid on ``scene`` (use a small ensemble); write the table and figure."""
     from edmd.ensemble import run_ensemble
 
-    from .lammps_ensemble import run_lammps_ensemble
+    from .lammps_adapter import LAMMPS
 
     out = Path(outdir)
     (out / "points").mkdir(parents=True, exist_ok=True)
@@ -145,7 +145,7 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
             if p.engine == "edmd":
                 run_ensemble(variant, path, force=True, quiet=True, log=lambda *a: None)
             else:
-                run_lammps_ensemble(variant, path, force=True, log=lambda *a: None)
+                run_ensemble(variant, path, engine=LAMMPS, force=True, quiet=True, log=lambda *a: None)
         except Exception as exc:  # noqa: BLE001 - a failed point is a result of the sweep
             p.error = f"{type(exc).__name__}: {str(exc)[:400]}"
             log(f"tapsuite sweep: {p.name} {p.settings}: {p.error}")

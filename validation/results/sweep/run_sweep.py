@@ -59,7 +59,7 @@ def main(argv=None) -> int:
 
     from edmd.ensemble import run_ensemble
     from edmd.scene import Scene
-    from validation.lammps_ensemble import run_lammps_ensemble
+    from validation.lammps_adapter import LAMMPS
     from validation.sweep import SweepPoint, _phi, _variant, pareto_front, sweep_points
 
     scene = Scene.load(args.scene)
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
                 if p.engine == "edmd":
                     run_ensemble(variant, path, force=True, quiet=True, log=lambda *a: None)
                 else:
-                    run_lammps_ensemble(variant, path, force=True, log=lambda *a: None)
+                    run_ensemble(variant, path, engine=LAMMPS, force=True, quiet=True, log=lambda *a: None)
             except Exception as exc:  # noqa: BLE001 - a failed point is a result
                 timings[key] = {"error": f"{type(exc).__name__}: {str(exc)[:400]}"}
             else:
