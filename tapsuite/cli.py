@@ -7,7 +7,7 @@
     tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T] [-q]
     tapsuite demo [-o DIR] [--workers N] [--force] [-q]
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
-    tapsuite compare A.h5 B.h5 -o DIR [--force] [-q]   # engine-vs-engine report (validation.compare)
+    tapsuite compare A.h5 B.h5 [C.h5 ...] -o DIR [--force] [-q]   # engine-vs-engine report(s) (validation.compare)
     tapsuite sweep SCENE -o DIR [--force] [-q]         # speed/accuracy sweep (validation.sweep)
     tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
@@ -204,9 +204,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="amplitude pairs of the Edwards test: A1:A2,A3:A4,... or 'neighbours' "
                         "(default: neighbouring amplitudes) or 'all'")
 
-    c = sub.add_parser("compare", help="compare two results files (e.g. edmd vs lammps), validation.compare")
-    c.add_argument("a", help="results file A (HDF5)")
+    c = sub.add_parser("compare", help="compare results files (e.g. edmd vs lammps vs liggghts): two, or the "
+                                       "first against each of the others; validation.compare")
+    c.add_argument("a", help="results file A (HDF5); with more than two files, the reference")
     c.add_argument("b", help="results file B (HDF5)")
+    c.add_argument("more", nargs="*", metavar="C", help="further results files, each compared with A")
     c.add_argument("-o", "--output", required=True, help="comparison folder (refused if it exists and is "
                                                          "not empty, unless --force)")
     folder_flags(c, "comparison")
@@ -458,22 +460,24 @@ def _edwards_pairs(pairs, amplitudes):
 
 def _cmd_compare(args, argv) -> int:
     try:
-        from validation.compare import write_comparison
+        from validation.compare import write_comparisons
     except ImportError as exc:
         raise RuntimeError(f"validation.compare is not available in this build ({exc})") from None
     if args.tail is not None and args.tail < 1:
         raise ValueError(f"--tail must be >= 1 taps, got {args.tail}")
     if not 0 < args.alpha < 1:
         raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha:g}")
-    for flag, path in (("A", args.a), ("B", args.b)):
+    paths = [args.a, args.b, *args.more]
+    for i, path in enumerate(paths):
+        flag = chr(ord("A") + i) if i < 26 else str(i + 1)
         if not Path(path).is_file():
             raise ValueError(f"results file {flag} {path} does not exist" if not Path(path).exists()
                              else f"results file {flag} {path} is not a file")
     log = _log(args.quiet)
     with StagedFolder(args.output, force=args.force, what="the comparison") as work:
-        log(f"tapsuite: comparing {args.a} with {args.b} into {args.output}")
-        res = write_comparison(args.a, args.b, work, tail=args.tail, alpha=args.alpha,
-                               allow_different=args.allow_different)
+        log(f"tapsuite: comparing {args.a} with {', '.join(paths[1:])} into {args.output}")
+        res = write_comparisons(paths, work, tail=args.tail, alpha=args.alpha,
+                                allow_different=args.allow_different)
     for w in res.get("warnings", ()):
         print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     _final(f"tapsuite: comparison written to {args.output}")

@@ -31,7 +31,10 @@ N, box, taps, replicas and amplitudes). Different scenes are refused
 compares them anyway and puts the differences in ``results["warnings"]`` and the report.
 
 :func:`write_comparison` writes JSON, Markdown, HTML and figures (overlaid histograms per
-amplitude, <phi>(A) of both engines).
+amplitude, <phi>(A) of both engines). :func:`write_comparisons` compares any number of
+stores: the first (the reference) against each of the others, each pair's full report in a
+folder of its own and one reference-vs-others table (``comparisons.{json,md}``); with two
+stores it is :func:`write_comparison`, output unchanged.
 
 With snapshots (``<stem>.snapshots/`` beside each file, or given explicitly), the
 structure of the final snapshot frames of the replicas both engines dumped, per amplitude:
@@ -50,7 +53,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-__all__ = ["EngineComparison", "write_comparison", "comparison_view", "MeasureComparison", "SceneMismatch",
+__all__ = ["EngineComparison", "write_comparison", "write_comparisons", "comparison_view", "MeasureComparison", "SceneMismatch",
            "scene_differences", "NOT_PROTOCOL"]
 MEASURES = ("volume", "bulk_volume")
 SIGMA = 2.0  # means agree when |difference| <= SIGMA * combined standard error
@@ -659,3 +662,68 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
     (out / "comparison.html").write_text(render("comparison.html.j2", template_dirs=(TEMPLATES,), **view),
                                          encoding="utf-8")
     return res
+
+
+def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 0.01,
+                      allow_different: bool = False) -> dict:
+    """Compare the first store of ``paths`` (the reference) with each of the others.
+
+    Two stores: exactly :func:`write_comparison` into ``outdir``. More: each pair's full
+    report in ``outdir/<k>-<stem of store k>/`` (k = 1, 2, ...) and, in ``outdir``,
+    ``comparisons.json`` and ``comparisons.md``: one row per other store (engine, version,
+    the verdicts' counts) and, per measure and amplitude, each store's <phi> against the
+    reference's (relative difference and its distance in combined standard errors). Returns
+    ``{"reference", "comparisons": [...], "warnings": [...]}`` (the warnings of every pair).
+    """
+    from analysis.render import format_value, json_safe
+
+    paths = [Path(p) for p in paths]
+    if len(paths) < 2:
+        raise ValueError(f"compare needs at least two results files, got {len(paths)}")
+    if len(paths) == 2:
+        return write_comparison(paths[0], paths[1], outdir, tail=tail, alpha=alpha,
+                                allow_different=allow_different)
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    pairs, warnings = [], []
+    for k, p in enumerate(paths[1:], 1):
+        folder = f"{k}-{p.stem}"
+        res = write_comparison(paths[0], p, out / folder, tail=tail, alpha=alpha, allow_different=allow_different)
+        warnings += [f"{folder}: {w}" for w in res.get("warnings", ())]
+        counts = {s: sum((v.get("status") or ("holds" if v["holds"] else "fails")) == s for v in res["verdicts"])
+                  for s in ("holds", "fails", "no power")}
+        pairs.append({"folder": folder, "path": str(p), "engine": res["b"]["engine"],
+                      "engine_version": res["b"]["engine_version"], "label": res["b"]["label"],
+                      "verdicts": counts, "failed_claims": [v["claim"] for v in res["verdicts"]
+                                                            if (v.get("status") or "") == "fails"],
+                      "rows": [{k2: r[k2] for k2 in ("amplitude", "measure", "mean_phi_a", "se_phi_a", "mean_phi_b",
+                                                     "se_phi_b", "relative_difference_phi", "phi_difference_sigma")}
+                               for r in res["rows"]]})
+    ref = res["a"]
+    summary = {"reference": {"path": str(paths[0]), "engine": ref["engine"], "engine_version": ref["engine_version"]},
+               "comparisons": pairs, "warnings": warnings}
+    (out / "comparisons.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+    lines = [f"# {ref['engine']} ({paths[0].name}) against {len(pairs)} other results files", "",
+             "Each row links the full two-store report (the reference is A in each).", "",
+             "| report | engine | version | holds | fails | no power |", "|---|---|---|---|---|---|"]
+    for c in pairs:
+        v = c["verdicts"]
+        lines.append(f"| [{c['folder']}]({c['folder']}/comparison.md) | {c['engine']} | {c['engine_version']} | "
+                     f"{v['holds']} | {v['fails']} | {v['no power']} |")
+    for m in MEASURES:
+        lines += ["", f"## ⟨φ⟩(A) from {_MEASURE_WORD[m]}: each file against the reference", "",
+                  "| A | " + f"{ref['engine']} (reference) | "
+                  + " | ".join(f"{c['label']} ({c['folder']}): ⟨φ⟩, Δφ / φ, σ" for c in pairs) + " |",
+                  "|---|---|" + "---|" * len(pairs)]
+        amps = sorted({r["amplitude"] for c in pairs for r in c["rows"] if r["measure"] == m})
+        for a in amps:
+            rows = [next((r for r in c["rows"] if r["measure"] == m and r["amplitude"] == a), None) for c in pairs]
+            first = next(r for r in rows if r is not None)
+            cells = [f"{format_value(r['mean_phi_b'], r['se_phi_b'])}, {format_value(r['relative_difference_phi'])}, "
+                     f"{format_value(r['phi_difference_sigma'])}" if r else "—" for r in rows]
+            lines.append(f"| {format_value(a)} | {format_value(first['mean_phi_a'], first['se_phi_a'])} | "
+                         + " | ".join(cells) + " |")
+    if warnings:
+        lines += ["", "## Warnings", ""] + [f"* {w}" for w in warnings]
+    (out / "comparisons.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return summary
