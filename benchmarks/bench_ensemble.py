@@ -21,7 +21,6 @@ sampled here. A timing, never a test; numbers go to docs/performance-ensemble.md
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -37,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from edmd.ensemble import prepare_scene_bed, run_ensemble, _tap_kwargs  # noqa: E402
 from edmd.executors import PoolExecutor  # noqa: E402
 from edmd.scene import Scene, replica_seed  # noqa: E402
+from edmd.scene_variant import scene_variant  # noqa: E402
 
 
 def unit_cost(scene: Scene, amplitudes, replicas: int, taps: int) -> dict:
@@ -80,7 +80,8 @@ def _noop():
 
 def bench(name: str, scene: Scene, *, replicas: int, taps: int, cost_replicas: int, cost_taps: int,
           workers=(1, 2)) -> dict:
-    small = dataclasses.replace(scene.with_overrides(replicas=replicas, taps=taps), trajectory=None, snapshots=None)
+    small = scene_variant(scene.with_overrides(replicas=replicas, taps=taps), "benchmark", trajectory=None,
+                          snapshots=None)
     out = {"scene": name, "n_particles": scene.system.n_particles, "interval": scene.tapping.interval,
            "settling": {"rule": scene.settling.rule, **scene.settling.params}}
     if workers:

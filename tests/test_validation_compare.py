@@ -333,3 +333,33 @@ def test_cli_compare_refuses_different_scenes_exit_2_unless_allowed(tmp_path, ca
     doc = json.loads((out / "comparison.json").read_text())
     assert doc["scene_differences"] == ["[ensemble] replicas: 20 vs 8"] and doc["warnings"]
     assert "**Warnings**" in (out / "comparison.md").read_text()
+
+
+def test_compare_takes_any_number_of_stores_the_first_against_each_other(tmp_path, capsys):
+    from tapsuite.cli import main
+
+    rng = np.random.default_rng(31)
+    va = {a: 40.0 + a + rng.normal(0, 0.5, (12, 4)) for a in (1.0, 2.0)}
+    a = make_store(tmp_path / "edmd.h5", va, engine="edmd")
+    b = make_store(tmp_path / "lammps.h5", {k: v + 0.01 for k, v in va.items()}, engine="lammps")
+    c = make_store(tmp_path / "liggghts.h5", {k: v + 3.0 for k, v in va.items()}, engine="liggghts")
+    # two stores: exactly the two-store report, content unchanged
+    assert main(["compare", str(a), str(b), "-o", str(tmp_path / "two"), "-q"]) == 0
+    write_comparison(a, b, tmp_path / "direct")
+    two, direct = (json.loads((tmp_path / d / "comparison.json").read_text()) for d in ("two", "direct"))
+    assert two == direct and not (tmp_path / "two" / "comparisons.json").exists()
+    # three: a full report per pair and the reference-vs-others table
+    out = tmp_path / "three"
+    assert main(["compare", str(a), str(b), str(c), "-o", str(out), "-q"]) == 0
+    capsys.readouterr()
+    for k, stem in ((1, "lammps"), (2, "liggghts")):
+        pair = json.loads((out / f"{k}-{stem}" / "comparison.json").read_text())
+        assert pair["a"]["engine"] == "edmd" and pair["b"]["engine"] == stem
+    doc = json.loads((out / "comparisons.json").read_text())
+    assert doc["reference"]["engine"] == "edmd" and [p["engine"] for p in doc["comparisons"]] == ["lammps", "liggghts"]
+    assert doc["comparisons"][0]["verdicts"]["fails"] < doc["comparisons"][1]["verdicts"]["fails"]
+    md = (out / "comparisons.md").read_text()
+    assert "[1-lammps](1-lammps/comparison.md)" in md and "liggghts" in md and "Δφ / φ" in md
+    # every file is checked before any work
+    rc = main(["compare", str(a), str(b), str(tmp_path / "none.h5"), "-o", str(tmp_path / "bad")])
+    assert rc == 2 and "results file C" in capsys.readouterr().err and not (tmp_path / "bad").exists()

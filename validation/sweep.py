@@ -64,6 +64,8 @@ def _variant(scene, *, lammps=None, interval=None, settling=None, restitution=No
 def sweep_points(scene, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 / 10, 1 / 20, 1 / 50),
                  intervals=None, rules=None, laws=None):
     """The grid as (SweepPoint, scene variant) pairs; the first is the EDMD reference."""
+    from edmd.scene_variant import scene_variant
+
     intervals = tuple(intervals) if intervals else (scene.tapping.interval,)
     own = scene.settling.rule
     rules = [own] + [r for r in (rules or ("fixed", "converged", "sleep")) if r != own]
@@ -90,7 +92,7 @@ def sweep_points(scene, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 / 10, 
             table = {k: v for k, v in (scene.lammps or {}).items() if k != "stiffness"}
             table.update(contact_time=t_c, timestep_fraction=f)
             try:
-                variant = _variant(dataclasses.replace(scene, lammps=table), name=name)
+                variant = scene_variant(scene, name, lammps=table)
             except Exception as exc:  # noqa: BLE001 - reported on the point
                 p = SweepPoint(name, "lammps", settings, error=f"{type(exc).__name__}: {exc}")
                 out.append((p, None))
