@@ -41,10 +41,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-__all__ = ["Engine", "PER_TAP"]
+from analysis.store import PER_TAP_FIELDS as PER_TAP  # the schema's: what every engine returns
 
-#: The per-tap arrays every engine returns and every store holds (index 0: the prepared bed).
-PER_TAP = ("volumes", "bulk_volumes", "kinetic_energy", "events")
+__all__ = ["Engine", "PER_TAP"]
 
 
 def _no_extras(scene) -> tuple[str, ...]:
