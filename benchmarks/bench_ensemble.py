@@ -21,7 +21,6 @@ sampled here. A timing, never a test; numbers go to docs/performance-ensemble.md
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -80,7 +79,8 @@ def _noop():
 
 def bench(name: str, scene: Scene, *, replicas: int, taps: int, cost_replicas: int, cost_taps: int,
           workers=(1, 2)) -> dict:
-    small = dataclasses.replace(scene.with_overrides(replicas=replicas, taps=taps), trajectory=None, snapshots=None)
+    small = scene.varied({"ensemble": {"replicas": replicas}, "tapping": {"taps": taps},
+                          "trajectory": None, "snapshots": None}, source=f"{scene.source} [benchmark]")
     out = {"scene": name, "n_particles": scene.system.n_particles, "interval": scene.tapping.interval,
            "settling": {"rule": scene.settling.rule, **scene.settling.params}}
     if workers:

@@ -26,6 +26,7 @@ from typing import Callable
 
 import numpy as np
 
+from analysis.convergence import mean_se
 from analysis.settling import compare_paired, plot_settling
 from edmd.ensemble import prepare_scene_bed
 from edmd.interrupts import sigint_flag
@@ -217,9 +218,7 @@ def summarise(out: str | os.PathLike, scene: Scene) -> dict:
 
 
 def _mean_se(x) -> dict:
-    x = np.asarray(x, dtype=float)
-    return {"mean": float(x.mean()) if x.size else math.nan,
-            "se": float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan, "n": int(x.size)}
+    return dict(zip(("mean", "se", "n"), mean_se(x)))
 
 
 def _mean_sd(x) -> dict:

@@ -2,13 +2,14 @@
 
 ::
 
-    tapsuite run {edmd|lammps} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --scheduler-file PATH | --partitions W]
-                                      [--resume | --force] [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
+    tapsuite run {edmd|lammps|liggghts} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --scheduler-file PATH
+                                                  | --partitions W] [--resume | --force]
+                                      [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
     tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
                                    [--scheduler-file PATH] [-q]
     tapsuite demo [-o DIR] [--workers N] [--force] [-q]
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
-    tapsuite compare A.h5 B.h5 -o DIR [--force] [-q]   # engine-vs-engine report (validation.compare)
+    tapsuite compare A.h5 B.h5 [C.h5 ...] -o DIR [--force] [-q]   # engine-vs-engine report(s) (validation.compare)
     tapsuite sweep SCENE -o DIR [--force|--resume] [-q]  # speed/accuracy sweep (validation.sweep)
     tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
@@ -138,7 +139,9 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     def common(q, *, ensemble_overrides=True):
-        q.add_argument("engine", choices=("edmd", "lammps"), help="simulation engine")
+        from tapsuite.engines import ENGINES
+
+        q.add_argument("engine", choices=tuple(ENGINES), help="simulation engine")
         q.add_argument("scene", help="scene file (TOML)")
         q.add_argument("-o", "--output", required=True, help="results file (HDF5)")
         g = q.add_mutually_exclusive_group()
@@ -210,9 +213,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="amplitude pairs of the Edwards test: A1:A2,A3:A4,... or 'neighbours' "
                         "(default: neighbouring amplitudes) or 'all'")
 
-    c = sub.add_parser("compare", help="compare two results files (e.g. edmd vs lammps), validation.compare")
-    c.add_argument("a", help="results file A (HDF5)")
+    c = sub.add_parser("compare", help="compare results files (e.g. edmd vs lammps vs liggghts): two, or the "
+                                       "first against each of the others; validation.compare")
+    c.add_argument("a", help="results file A (HDF5); with more than two files, the reference")
     c.add_argument("b", help="results file B (HDF5)")
+    c.add_argument("more", nargs="*", metavar="C", help="further results files, each compared with A")
     c.add_argument("-o", "--output", required=True, help="comparison folder (refused if it exists and is "
                                                          "not empty, unless --force)")
     folder_flags(c, "comparison")
@@ -318,6 +323,7 @@ def _announce_estimate(scene, args, log, *, layout: str, engine: str) -> None:
 def _cmd_run(args, argv) -> int:
     from edmd.ensemble import run_ensemble
     from edmd.executors import make_executor
+    from tapsuite.engines import get_engine
 
     scene = _load_scene(args)
     _output_file(args.output)
@@ -328,29 +334,27 @@ def _cmd_run(args, argv) -> int:
         raise ValueError(f"--partitions must be >= 1 LAMMPS worlds, got {args.partitions}")
     if args.connect_timeout is not None and not args.connect_timeout > 0:
         raise ValueError(f"--connect-timeout must be > 0 seconds, got {args.connect_timeout}")
-    if args.engine == "lammps":
-        try:
-            from validation.lammps_ensemble import run_lammps_ensemble
-            from validation.lammps_scene import lammps_setup
-        except ImportError as exc:
-            raise RuntimeError(f"the lammps engine is not available in this build ({exc})") from None
-        lammps_setup(scene)  # validation/ validates the [lammps] table: errors name file and key
-        _announce_estimate(scene, args, log, layout="ensemble", engine="lammps")
-        with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout,
-                           scheduler_file=args.scheduler_file) as ex:
-            s = run_lammps_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
-                                    log=log, partitions=args.partitions)
-        _final(f"tapsuite: wrote {s.output}: {s.units_run} LAMMPS units in {s.wall_seconds:.1f} s")
-        return EXIT_OK
-    if args.partitions is not None:
+    if args.partitions is not None and args.engine != "lammps":
         raise ValueError("--partitions is for the lammps engine only")
-    _announce_estimate(scene, args, log, layout="ensemble", engine="edmd")
-    with make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout,
-                           scheduler_file=args.scheduler_file) as ex:
-        summary = run_ensemble(scene, args.output, executor=ex, resume=args.resume, force=args.force,
-                               quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
-    _final(f"tapsuite: wrote {summary.output}: {summary.units_run} units in {summary.wall_seconds:.1f} s "
-        f"({summary.taps_per_second:.3g} taps/s, {summary.events_per_second:.3g} events/s)")
+    engine = get_engine(args.engine)
+    if engine.check is not None:
+        engine.check(scene)  # the engine's own scene table: errors name file and key
+    _announce_estimate(scene, args, log, layout="ensemble", engine=engine.name)
+    if args.partitions is not None:
+        from validation.lammps_partition import PartitionExecutor
+
+        executor = PartitionExecutor(args.partitions)
+    else:
+        executor = make_executor(workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout,
+                                 scheduler_file=args.scheduler_file)
+    with executor as ex:
+        summary = run_ensemble(scene, args.output, engine=engine, executor=ex, resume=args.resume,
+                               force=args.force, quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+    overlap = (f", largest overlap {summary.max_overlap:.3g} diameters"
+               if summary.units_run and math.isfinite(summary.max_overlap) else "")
+    _final(f"tapsuite: wrote {summary.output}: {summary.units_run} {engine.name} units in "
+           f"{summary.wall_seconds:.1f} s ({summary.taps_per_second:.3g} taps/s, "
+           f"{summary.events_per_second:.3g} {summary.counts}/s{overlap})")
     _warn_unsettled(summary, scene)
     return EXIT_OK
 
@@ -477,22 +481,24 @@ def _edwards_pairs(pairs, amplitudes):
 
 def _cmd_compare(args, argv) -> int:
     try:
-        from validation.compare import write_comparison
+        from validation.compare import write_comparisons
     except ImportError as exc:
         raise RuntimeError(f"validation.compare is not available in this build ({exc})") from None
     if args.tail is not None and args.tail < 1:
         raise ValueError(f"--tail must be >= 1 taps, got {args.tail}")
     if not 0 < args.alpha < 1:
         raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha:g}")
-    for flag, path in (("A", args.a), ("B", args.b)):
+    paths = [args.a, args.b, *args.more]
+    for i, path in enumerate(paths):
+        flag = chr(ord("A") + i) if i < 26 else str(i + 1)
         if not Path(path).is_file():
             raise ValueError(f"results file {flag} {path} does not exist" if not Path(path).exists()
                              else f"results file {flag} {path} is not a file")
     log = _log(args.quiet)
     with StagedFolder(args.output, force=args.force, what="the comparison") as work:
-        log(f"tapsuite: comparing {args.a} with {args.b} into {args.output}")
-        res = write_comparison(args.a, args.b, work, tail=args.tail, alpha=args.alpha,
-                               allow_different=args.allow_different)
+        log(f"tapsuite: comparing {args.a} with {', '.join(paths[1:])} into {args.output}")
+        res = write_comparisons(paths, work, tail=args.tail, alpha=args.alpha,
+                                allow_different=args.allow_different)
     for w in res.get("warnings", ()):
         print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     _final(f"tapsuite: comparison written to {args.output}")

@@ -14,7 +14,7 @@ LAYERS = {"analysis": 0, "edmd": 1, "validation": 2, "tapsuite": 3}
 #: another branch at the same time (hoisting them here would collide with that work), and
 #: the CLI's and the demo's optional-engine imports (try/except ImportError in the command).
 #: The list may only shrink.
-NOT_YET_HOISTED = {"edmd.ensemble", "validation.lammps_ensemble", "validation.liggghts_engine",
+NOT_YET_HOISTED = {"edmd.ensemble", "validation.liggghts_engine",
                    "validation.compare", "tapsuite.cli", "tapsuite.demo"}
 
 

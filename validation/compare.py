@@ -31,7 +31,10 @@ N, box, taps, replicas and amplitudes). Different scenes are refused
 compares them anyway and puts the differences in ``results["warnings"]`` and the report.
 
 :func:`write_comparison` writes JSON, Markdown, HTML and figures (overlaid histograms per
-amplitude, <phi>(A) of both engines).
+amplitude, <phi>(A) of both engines). :func:`write_comparisons` compares any number of
+stores: the first (the reference) against each of the others, each pair's full report in a
+folder of its own and one reference-vs-others table (``comparisons.{json,md}``); with two
+stores it is :func:`write_comparison`, output unchanged.
 
 With snapshots (``<stem>.snapshots/`` beside each file, or given explicitly), the
 structure of the final snapshot frames of the replicas both engines dumped, per amplitude:
@@ -50,7 +53,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-__all__ = ["EngineComparison", "write_comparison", "comparison_view", "MeasureComparison", "SceneMismatch",
+__all__ = ["EngineComparison", "write_comparison", "write_comparisons", "comparison_view", "MeasureComparison", "SceneMismatch",
            "scene_differences", "NOT_PROTOCOL"]
 MEASURES = ("volume", "bulk_volume")
 SIGMA = 2.0  # means agree when |difference| <= SIGMA * combined standard error
@@ -167,23 +170,6 @@ class MeasureComparison:
     paired_phi_difference_se: float = math.nan
 
 
-def _per_replica(v: np.ndarray, done: np.ndarray, first_tap: int) -> np.ndarray:
-    """Per completed replica, the mean over taps first_tap..end; NaN for incomplete rows."""
-    out = np.full(v.shape[0], np.nan)
-    rows = done & np.all(np.isfinite(v[:, first_tap:]), axis=1)
-    out[rows] = v[rows, first_tap:].mean(axis=1)
-    return out
-
-
-def _mean_se(x: np.ndarray) -> tuple[float, float, int]:
-    x = x[np.isfinite(x)]
-    n = len(x)
-    if n == 0:
-        return math.nan, math.nan, 0
-    se = float(x.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
-    return float(x.mean()), se, n
-
-
 class EngineComparison:
     """Compare two results files; the constructor stores, :meth:`run` computes."""
 
@@ -191,7 +177,9 @@ class EngineComparison:
                  labels: tuple[str, str] | None = None, snapshots="auto", allow_different: bool = False):
         self.a_path, self.b_path = Path(a), Path(b)
         if snapshots == "auto":
-            snapshots = tuple(p.with_name(p.stem + ".snapshots") for p in (self.a_path, self.b_path))
+            from edmd.snapshots import snapshot_dir_for
+
+            snapshots = tuple(snapshot_dir_for(p) for p in (self.a_path, self.b_path))
         self.snapshots = None if snapshots is None else tuple(Path(d) for d in snapshots)
         self.tail = tail
         self.alpha = alpha
@@ -200,6 +188,7 @@ class EngineComparison:
         self.results: dict = {}
 
     def run(self) -> EngineComparison:
+        from analysis.convergence import mean_se, replica_means
         from analysis.io import settling_counts, unsettled_warnings
         from analysis.ks import POWER, eps_star, ks_distance, ks_has_power
         from analysis.store import open_results
@@ -241,12 +230,12 @@ class EngineComparison:
             for m in MEASURES:
                 va = (ra.volumes(a) if m == "volume" else ra.bulk_volumes(a))[:, :taps + 1]
                 vb = (rb.volumes(a) if m == "volume" else rb.bulk_volumes(a))[:, :taps + 1]
-                pa, pb = _per_replica(va, da, first), _per_replica(vb, db, first)
-                qa, qb = _per_replica(nv / va, da, first), _per_replica(nv / vb, db, first)
-                mva, sva, na = _mean_se(pa)
-                mvb, svb, nb = _mean_se(pb)
-                mpa, spa, _ = _mean_se(qa)
-                mpb, spb, _ = _mean_se(qb)
+                pa, pb = replica_means(va, first, da), replica_means(vb, first, db)
+                qa, qb = replica_means(nv / va, first, da), replica_means(nv / vb, first, db)
+                mva, sva, na = mean_se(pa)
+                mvb, svb, nb = mean_se(pb)
+                mpa, spa, _ = mean_se(qa)
+                mpb, spb, _ = mean_se(qb)
                 fa = va[da, taps]
                 fb = vb[db, taps]
                 fa, fb = fa[np.isfinite(fa)], fb[np.isfinite(fb)]
@@ -269,7 +258,7 @@ class EngineComparison:
                     ks_has_power=bool(math.isfinite(eps) and ks_has_power(eps)), ks_detectable=detect)
                 if paired:
                     diff = qb[pair_b] - qa[pair_a]
-                    md, sd, nd = _mean_se(diff)
+                    md, sd, nd = mean_se(diff)
                     row.paired_n, row.paired_phi_difference, row.paired_phi_difference_se = nd, md, sd
                 rows.append(row)
                 hist[(a, m)] = (fa, fb)
@@ -644,7 +633,7 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from analysis.render import render
+    from analysis.render import json_safe, render
 
     cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots,
                            allow_different=allow_different).run()
@@ -666,19 +655,75 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
         plt.close(fig)
     res = dict(cmp.results, figures=figs)
 
-    def clean(o):
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        return o
-
-    (out / "comparison.json").write_text(json.dumps(clean(res), indent=2) + "\n")
+    (out / "comparison.json").write_text(json.dumps(json_safe(res), indent=2) + "\n")
     view = comparison_view(res, {k: out / v for k, v in figs.items()})
     (out / "comparison.md").write_text(render("comparison.md.j2", template_dirs=(TEMPLATES,), **view),
                                        encoding="utf-8")
     (out / "comparison.html").write_text(render("comparison.html.j2", template_dirs=(TEMPLATES,), **view),
                                          encoding="utf-8")
     return res
+
+
+def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 0.01,
+                      allow_different: bool = False) -> dict:
+    """Compare the first store of ``paths`` (the reference) with each of the others.
+
+    Two stores: exactly :func:`write_comparison` into ``outdir``. More: each pair's full
+    report in ``outdir/<k>-<stem of store k>/`` (k = 1, 2, ...) and, in ``outdir``,
+    ``comparisons.json`` and ``comparisons.md``: one row per other store (engine, version,
+    the verdicts' counts) and, per measure and amplitude, each store's <phi> against the
+    reference's (relative difference and its distance in combined standard errors). Returns
+    ``{"reference", "comparisons": [...], "warnings": [...]}`` (the warnings of every pair).
+    """
+    from analysis.render import format_value, json_safe
+
+    paths = [Path(p) for p in paths]
+    if len(paths) < 2:
+        raise ValueError(f"compare needs at least two results files, got {len(paths)}")
+    if len(paths) == 2:
+        return write_comparison(paths[0], paths[1], outdir, tail=tail, alpha=alpha,
+                                allow_different=allow_different)
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    pairs, warnings = [], []
+    for k, p in enumerate(paths[1:], 1):
+        folder = f"{k}-{p.stem}"
+        res = write_comparison(paths[0], p, out / folder, tail=tail, alpha=alpha, allow_different=allow_different)
+        warnings += [f"{folder}: {w}" for w in res.get("warnings", ())]
+        counts = {s: sum((v.get("status") or ("holds" if v["holds"] else "fails")) == s for v in res["verdicts"])
+                  for s in ("holds", "fails", "no power")}
+        pairs.append({"folder": folder, "path": str(p), "engine": res["b"]["engine"],
+                      "engine_version": res["b"]["engine_version"], "label": res["b"]["label"],
+                      "verdicts": counts, "failed_claims": [v["claim"] for v in res["verdicts"]
+                                                            if (v.get("status") or "") == "fails"],
+                      "rows": [{k2: r[k2] for k2 in ("amplitude", "measure", "mean_phi_a", "se_phi_a", "mean_phi_b",
+                                                     "se_phi_b", "relative_difference_phi", "phi_difference_sigma")}
+                               for r in res["rows"]]})
+    ref = res["a"]
+    summary = {"reference": {"path": str(paths[0]), "engine": ref["engine"], "engine_version": ref["engine_version"]},
+               "comparisons": pairs, "warnings": warnings}
+    (out / "comparisons.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+    lines = [f"# {ref['engine']} ({paths[0].name}) against {len(pairs)} other results files", "",
+             "Each row links the full two-store report (the reference is A in each).", "",
+             "| report | engine | version | holds | fails | no power |", "|---|---|---|---|---|---|"]
+    for c in pairs:
+        v = c["verdicts"]
+        lines.append(f"| [{c['folder']}]({c['folder']}/comparison.md) | {c['engine']} | {c['engine_version']} | "
+                     f"{v['holds']} | {v['fails']} | {v['no power']} |")
+    for m in MEASURES:
+        lines += ["", f"## ⟨φ⟩(A) from {_MEASURE_WORD[m]}: each file against the reference", "",
+                  "| A | " + f"{ref['engine']} (reference) | "
+                  + " | ".join(f"{c['label']} ({c['folder']}): ⟨φ⟩, Δφ / φ, σ" for c in pairs) + " |",
+                  "|---|---|" + "---|" * len(pairs)]
+        amps = sorted({r["amplitude"] for c in pairs for r in c["rows"] if r["measure"] == m})
+        for a in amps:
+            rows = [next((r for r in c["rows"] if r["measure"] == m and r["amplitude"] == a), None) for c in pairs]
+            first = next(r for r in rows if r is not None)
+            cells = [f"{format_value(r['mean_phi_b'], r['se_phi_b'])}, {format_value(r['relative_difference_phi'])}, "
+                     f"{format_value(r['phi_difference_sigma'])}" if r else "—" for r in rows]
+            lines.append(f"| {format_value(a)} | {format_value(first['mean_phi_a'], first['se_phi_a'])} | "
+                         + " | ".join(cells) + " |")
+    if warnings:
+        lines += ["", "## Warnings", ""] + [f"* {w}" for w in warnings]
+    (out / "comparisons.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return summary

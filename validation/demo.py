@@ -15,8 +15,11 @@ from __future__ import annotations
 
 from pathlib import Path
 from typing import Callable
+from edmd.ensemble import run_ensemble
+from edmd.snapshots import snapshot_dir_for
+
 from .compare import write_comparison
-from .lammps_ensemble import run_lammps_ensemble
+from .lammps_adapter import LAMMPS
 
 __all__ = ["DEFAULT_LAMMPS", "lammps_leg_scene", "run_lammps_leg"]
 
@@ -67,9 +70,8 @@ def run_lammps_leg(scene, edmd_results, outdir, *, amplitudes=None, replicas: in
     store = out / "lammps.h5"
     log(f"tapsuite demo: LAMMPS leg: {replicas} replicas x {len(leg.tapping.amplitudes)} "
         f"amplitudes x {taps} taps (contact_time {leg.lammps.get('contact_time')})")
-    run_lammps_ensemble(leg, store, executor=executor, force=True, log=log)
-    edmd_snaps = Path(edmd_results).with_name(Path(edmd_results).stem + ".snapshots")
-    lammps_snaps = store.with_name(store.stem + ".snapshots")
+    run_ensemble(leg, store, engine=LAMMPS, executor=executor, force=True, quiet=True, log=log)
+    edmd_snaps, lammps_snaps = snapshot_dir_for(edmd_results), snapshot_dir_for(store)
     snapshots = (edmd_snaps, lammps_snaps) if edmd_snaps.is_dir() and lammps_snaps.is_dir() else None
     # the leg is the EDMD scene cut down (fewer replicas, taps, amplitudes): the scenes differ by
     # design, so the comparison is allowed and says so (a warning at the top of its report)

@@ -32,12 +32,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from analysis.convergence import mean_se, replica_means
+from analysis.render import json_safe
 from analysis.store import open_results
 from edmd.ensemble import run_ensemble
 
-from .lammps_ensemble import run_lammps_ensemble
+from .lammps_adapter import LAMMPS
 
-__all__ = ["SweepPoint", "sweep_points", "run_sweep", "pareto_front", "point_label", "json_safe"]
+__all__ = ["SweepPoint", "sweep_points", "run_sweep", "pareto_front", "point_label"]
 
 
 @dataclass
@@ -126,10 +128,7 @@ def _phi(path, tail_frac: float = 0.5):
     first = max(1, res.taps - max(1, int(res.taps * tail_frac)) + 1)
     phi, se = {}, {}
     for a in res.amplitudes:
-        v = res.volumes(a)[res.completed(a)]
-        per = (nv / v[:, first:]).mean(axis=1)
-        phi[repr(a)] = float(per.mean())
-        se[repr(a)] = float(per.std(ddof=1) / math.sqrt(len(per))) if len(per) > 1 else math.nan
+        phi[repr(a)], se[repr(a)], _ = mean_se(replica_means(nv / res.volumes(a), first, res.completed(a)))
     return phi, se
 
 
@@ -191,7 +190,7 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
                 if p.engine == "edmd":
                     run_ensemble(variant, path, force=True, quiet=True, log=lambda *a: None)
                 else:
-                    run_lammps_ensemble(variant, path, force=True, log=lambda *a: None)
+                    run_ensemble(variant, path, engine=LAMMPS, force=True, quiet=True, log=lambda *a: None)
             except Exception as exc:  # noqa: BLE001 - a failed point is a result of the sweep
                 timings[key] = {"error": f"{type(exc).__name__}: {str(exc)[:400]}"}
             else:
@@ -235,17 +234,6 @@ def point_label(p: SweepPoint, scene) -> str:
     else:
         lw = str(law.get("law"))
     return f"E {lw} T={s['interval']:g} {s.get('settling', 'fixed')}"
-
-
-def json_safe(o):
-    """o with non-finite floats as None (JSON has no NaN), through dicts and lists."""
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: json_safe(v) for k, v in o.items()}
-    if isinstance(o, list):
-        return [json_safe(v) for v in o]
-    return o
 
 
 def _write(points, scene, out: Path, timings: dict) -> None:
