@@ -137,9 +137,11 @@ def plot_settling(path, curves: dict, marks: dict, *, title: str, rule: str) -> 
             ref = np.asarray(c[key + "_reference"], dtype=float)[:, None]
             rel = 100.0 * (y / ref - 1.0)
             n = np.sum(np.isfinite(rel), axis=0)
-            m = np.nanmean(rel, axis=0)
-            e = np.nanstd(rel, axis=0, ddof=1) / np.sqrt(np.maximum(n, 1))
-            keep = (t >= 5.0) & (n >= 2)
+            keep = (t >= 5.0) & (n >= 2)   # a mean and its error need two beds at that time
+            m = np.full(t.shape, np.nan)
+            e = np.full(t.shape, np.nan)
+            m[keep] = np.nanmean(rel[:, keep], axis=0)
+            e[keep] = np.nanstd(rel[:, keep], axis=0, ddof=1) / np.sqrt(n[keep])
             ax.plot(t[keep], m[keep], color=colour, lw=1.5, label=f"A = {a:g}, plain wait")
             ax.fill_between(t[keep], (m - e)[keep], (m + e)[keep], color=colour, alpha=0.25, lw=0)
             mk = marks.get(a)
