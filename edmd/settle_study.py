@@ -274,8 +274,10 @@ def render_markdown(result: dict) -> str:
 
 # =========================================================================== tuning
 #: The converged rules that ``tune`` replays: windows and tolerances around the default.
-TUNE_WINDOWS = (5.0, 10.0, 15.0, 20.0)
-TUNE_TOLERANCES = (1e-3, 2e-3, 3e-3, 5e-3)
+#: The rules --tune replays: looser than the default (cheaper) and stricter (a scene whose
+#: default rule fails a verdict, as the demo's thin bed does on KS, needs a longer wait).
+TUNE_WINDOWS = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0)
+TUNE_TOLERANCES = (2e-4, 5e-4, 1e-3, 2e-3, 3e-3, 5e-3)
 
 
 def replay(rule, rec: dict, cap: float) -> dict | None:
@@ -372,6 +374,7 @@ def tune(out: str | os.PathLike, scene: Scene, *, windows=TUNE_WINDOWS, toleranc
         r["cpu_ratio"] = r["cpu_per_tap"] / ref["cpu_per_tap"] if ref else math.nan
         kept = [v for v, v0 in zip(r["verdicts"], ref["verdicts"]) if v0 == "passes"] if ref else []
         r["all_pass_where_scene_passes"] = bool(kept) and all(v == "passes" for v in kept)
+        r["all_pass"] = bool(r["verdicts"]) and all(v == "passes" for v in r["verdicts"])
     result = {"scene": scene.name, "n_particles": scene.system.n_particles, "records": len(recs),
               "amplitudes": amps, "check_every": base.check_every, "kinetic_energy": base.kinetic_energy,
               "cap": cap, "scene_window": base.window, "scene_tolerance": base.tolerance, "candidates": rows}
@@ -392,7 +395,7 @@ def render_tuning(result: dict) -> str:
              "p passes, f fails, c cannot tell. Chosen and judged on the same records: a rule picked here is "
              "confirmed on beds it was not chosen on before a scene adopts it.", "",
              "| window | tolerance | time after the tap (max) | CPU s / tap | vs the scene's rule | worst |relative| "
-             "difference | verdicts | keeps every pass |", "|---|---|---|---|---|---|---|---|"]
+             "difference | verdicts | keeps every pass | passes every verdict |", "|---|---|---|---|---|---|---|---|---|"]
     for r in result["candidates"]:
         es = list(r["amplitudes"].values())
         t = np.mean([e["time"]["mean"] for e in es])
@@ -401,7 +404,8 @@ def render_tuning(result: dict) -> str:
         letters = " ".join("".join(v[0] for v in r["verdicts"][i:i + 2]) for i in range(0, len(r["verdicts"]), 2))
         lines.append(f"| {r['window']:g}{mark} | {r['tolerance']:g} | {t:.1f} ({tmax:.0f}) | {r['cpu_per_tap']:.3g} | "
                      f"{r['cpu_ratio']:.2f}x | {100 * r['worst_relative']:.2f} % | {letters} | "
-                     f"{'yes' if r['all_pass_where_scene_passes'] else 'no'} |")
+                     f"{'yes' if r['all_pass_where_scene_passes'] else 'no'} | "
+                     f"{'yes' if r['all_pass'] else 'no'} |")
     if not any(r["all_pass_where_scene_passes"] for r in result["candidates"]):
         lines += ["", "The scene's rule passes nowhere in these records (too few beds for a verdict), so no "
                       "candidate can be said to keep its passes: run more beds first."]

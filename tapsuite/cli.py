@@ -573,9 +573,15 @@ def _cmd_settle(args, argv) -> int:
         result = tune(args.output, scene)
         keep = [r for r in result["candidates"] if r["all_pass_where_scene_passes"]]
         best = min(keep, key=lambda r: r["cpu_per_tap"]) if keep else None
+        full = [r for r in result["candidates"] if r["all_pass"]]
+        every = min(full, key=lambda r: r["cpu_per_tap"]) if full else None
+
+        def rule(r):
+            return f"window {r['window']:g}, tolerance {r['tolerance']:g}, {r['cpu_ratio']:.2f}x the scene rule's CPU"
         print(f"tapsuite: tuning written to {args.output}/tuning.md ({len(result['candidates'])} rules"
-              + (f"; the cheapest that keeps every pass: window {best['window']:g}, tolerance "
-                 f"{best['tolerance']:g}, {best['cpu_ratio']:.2f}x the scene rule's CPU)" if best else ")"))
+              + (f"; the cheapest that keeps every pass: {rule(best)}" if best else "")
+              + (f"; the cheapest that passes every verdict: {rule(every)}" if every and every is not best else "")
+              + ")")
         return EXIT_OK
     beds = args.beds if args.beds is not None else min(scene.ensemble.replicas, 64)
     if beds < 2:
