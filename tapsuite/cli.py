@@ -11,6 +11,7 @@
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
     tapsuite compare A.h5 B.h5 [C.h5 ...] -o DIR [--force] [-q]   # engine-vs-engine report(s) (validation.compare)
     tapsuite sweep SCENE -o DIR [--force|--resume] [-q]  # speed/accuracy sweep (validation.sweep)
+    tapsuite calibrate lammps SCENE -o DIR [--speeds U1,U2,...]   # e(u) of the DEM contact -> law.toml
     tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
     tapsuite verify RESULTS.h5      # integrity (checksums) and completeness of a results file
@@ -246,6 +247,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="LAMMPS contact times (default 1e-2,3e-3,1e-3)")
     w.add_argument("--timestep-fractions", type=_numbers("--timestep-fractions"), default=None,
                    help="LAMMPS dt / t_c (default 0.1,0.05,0.02)")
+
+    ca = sub.add_parser("calibrate", help="measure e(u) of the scene's DEM contact by head-on collisions and "
+                                          "write it as a [restitution] table (law.toml) the EDMD engine runs")
+    ca.add_argument("engine", choices=["lammps"], help="the DEM engine whose contact is measured")
+    ca.add_argument("scene", help="scene file (TOML) with the [lammps] contact")
+    ca.add_argument("-o", "--output", required=True, help="folder for law.toml, calibration.json, calibration.png")
+    ca.add_argument("--speeds", type=_numbers("--speeds"), default=None,
+                    help="impact speeds in sqrt(g a), increasing (default: 13 from 0.01 to twice the largest "
+                         "amplitude, log-spaced)")
+    ca.add_argument("--force", action="store_true", help="replace a non-empty output folder")
+    ca.add_argument("-q", "--quiet", action="store_true", help="quiet: only the final line, warnings and errors")
 
     st = sub.add_parser("settle", help="settling study: the scene's settling rule against long plain waits "
                                        "(docs/settling.md); resumable")
@@ -565,6 +577,24 @@ def _cmd_sweep(args, argv) -> int:
     return EXIT_OK
 
 
+def _cmd_calibrate(args, argv) -> int:
+    from validation.calibration import calibrate
+
+    if args.speeds is not None and (len(args.speeds) < 2 or min(args.speeds) <= 0
+                                    or any(b <= a for a, b in zip(args.speeds, args.speeds[1:]))):
+        raise ValueError(f"--speeds must be two or more increasing positive speeds, got {args.speeds}")
+    scene = _load_scene(args)
+    log = _log(args.quiet)
+    with StagedFolder(args.output, force=args.force, what="the calibration") as work:
+        log(f"tapsuite: measuring e(u) of {args.scene}'s [lammps] contact into {args.output}")
+        doc = calibrate(scene, work, speeds=args.speeds)
+    e = doc["restitution_table"]["e"]
+    _final(f"tapsuite: calibration written to {Path(args.output) / 'law.toml'}: e(u) from {min(e):.3g} to {max(e):.3g} over "
+           f"u = {doc['restitution_table']['u'][0]:g}-{doc['restitution_table']['u'][-1]:g}; wall - pair up to "
+           f"{doc['wall_minus_pair_max']:.2g}, timestep error up to {doc['timestep_error_max']:.2g}")
+    return EXIT_OK
+
+
 def _cmd_settle(args, argv) -> int:
     from edmd.settle_study import run_study, summarise, tune
 
@@ -683,7 +713,7 @@ def _main(args, argv) -> int:
     sigterm_as_interrupt()
     handler = {"run": _cmd_run, "trajectory": _cmd_trajectory, "demo": _cmd_demo,
                "analyze": _cmd_analyze, "compare": _cmd_compare, "sweep": _cmd_sweep,
-               "settle": _cmd_settle, "scene": _cmd_scene, "verify": _cmd_verify}[args.command]
+               "settle": _cmd_settle, "calibrate": _cmd_calibrate, "scene": _cmd_scene, "verify": _cmd_verify}[args.command]
     try:
         return handler(args, argv)
     except (StoreBusy, StoreIOError) as exc:  # the system, not the command: a failure

@@ -10,15 +10,19 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from . import contact as _contact
 from .lammps_engine import inputs_dir, lammps_command
 from .lammps_runtime import open_lammps
+from .lammps_scene import lammps_setup
 from edmd import Restitution, Simulation  # validation may import edmd
+from edmd.schema import dump_toml
 
 __all__ = [
     "CollisionResult",
@@ -223,3 +227,108 @@ def bounce_comparison(lammps: BounceResult, edmd: BounceResult, *, restitution: 
                       for k in range(n)])
     diff = lammps.apex_heights[:n] - edmd.apex_heights[:n]
     return BounceComparison(lammps, edmd, diff, bound)
+
+
+# =========================================================================== e(u) curves
+#: Impact speeds of a calibration (sqrt(g a)): from a settling bed's rattle to the fastest
+#: relative speed a tap produces (two spheres launched at A sqrt(g a) towards each other).
+def calibration_speeds(amplitude_max: float, points: int = 13, slowest: float = 0.01) -> np.ndarray:
+    return np.geomspace(slowest, max(2.0 * float(amplitude_max), 10.0 * slowest), points)
+
+
+@dataclass(frozen=True)
+class RestitutionCurve:
+    """e(u) of one DEM contact, measured by single head-on collisions (gravity off)."""
+
+    contact_model: str
+    stiffness: float
+    restitution_requested: float
+    timestep: float
+    speeds: np.ndarray         # impact speeds u
+    pair: np.ndarray           # e(u), two spheres
+    wall: np.ndarray           # e(u), a sphere on the wall
+    pair_err: np.ndarray       # |e(dt) - e(dt/2)|: the timestep's share of the error
+    wall_err: np.ndarray
+    contact_times: np.ndarray  # pair, measured
+    max_overlaps: np.ndarray   # pair, measured
+
+    def to_dict(self) -> dict:
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
+
+    def table(self) -> dict:
+        """The scene's ``[restitution]`` table of the pair e(u) (the EDMD engine has one law for
+        pairs and the wall; the wall's curve is reported beside it)."""
+        e = np.minimum(self.pair, 1.0)
+        return {"law": "table", "u": [float(u) for u in self.speeds], "e": [float(x) for x in e]}
+
+
+def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
+    """Measure e(u) for ``params`` (a :class:`validation.lammps_scene.LammpsParams`) at each
+    speed, for pairs and the wall, at the leg's timestep and at half of it."""
+    speeds = np.asarray(speeds, dtype=np.float64)
+    if speeds.ndim != 1 or speeds.size < 2 or not np.all(np.diff(speeds) > 0) or speeds[0] <= 0:
+        raise ValueError(f"calibration speeds must be >= 2 increasing positive values, got {speeds.tolist()}")
+    dt = params.timestep
+    out = {k: [] for k in ("pair", "wall", "pair_err", "wall_err", "tc", "ov")}
+    for u in speeds:
+        for geom in ("pair", "wall"):
+            # the gap scales with the speed so that a slow collision does not spend its steps in flight
+            gap = float(min(0.02, 2.0 * u * params.contact_time_at(u, geom)))
+            kw = dict(contact_model=params.contact_model, stiffness=params.stiffness,
+                      restitution=restitution, speed=float(u), gap=gap)
+            full = lammps_collision(geom, timestep=dt, **kw)
+            half = lammps_collision(geom, timestep=dt / 2.0, **kw)
+            out[geom].append(full.restitution_measured)
+            out[geom + "_err"].append(abs(full.restitution_measured - half.restitution_measured))
+            if geom == "pair":
+                out["tc"].append(full.contact_time)
+                out["ov"].append(full.max_overlap)
+    a = {k: np.asarray(v) for k, v in out.items()}
+    return RestitutionCurve(params.contact_model, float(params.stiffness), float(restitution), float(dt), speeds,
+                            a["pair"], a["wall"], a["pair_err"], a["wall_err"], a["tc"], a["ov"])
+
+
+def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restitution | None = None) -> None:
+    import matplotlib  # optional heavy import: only the figure needs it
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    u = curve.speeds
+    ax.errorbar(u, curve.pair, yerr=curve.pair_err, fmt="o-", ms=4, capsize=2, label="DEM pair")
+    ax.errorbar(u, curve.wall, yerr=curve.wall_err, fmt="s--", ms=4, capsize=2, label="DEM wall")
+    if edmd_law is not None:
+        uu = np.geomspace(u[0], u[-1], 200)
+        ax.plot(uu, [edmd_law.coefficient(x) for x in uu], color="black", lw=1,
+                label=f"the scene's EDMD law ({edmd_law.law})")
+    ax.set_xscale("log")
+    ax.set_xlabel(r"impact speed u  [$\sqrt{g a}$]")
+    ax.set_ylabel("restitution e(u)  [1]")
+    ax.set_title(f"{curve.contact_model}, dt = {curve.timestep:.2g} " + r"$\sqrt{a/g}$"
+                 + f", requested e = {curve.restitution_requested:g}", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def calibrate(scene, outdir, *, speeds=None) -> dict:
+    """The scene's DEM contact (``[lammps]``) measured into an e(u) table: ``outdir/law.toml``
+    (a ``[restitution]`` table the EDMD engine runs), ``calibration.json`` and ``calibration.png``."""
+    setup = lammps_setup(scene)
+    speeds = calibration_speeds(max(setup.amplitudes)) if speeds is None else speeds
+    curve = restitution_curve(setup.params, setup.restitution, speeds)
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    table = curve.table()
+    (out / "law.toml").write_text(
+        f"# e(u) of {scene.source}'s [lammps] contact ({curve.contact_model}, requested e = "
+        f"{curve.restitution_requested:g}, dt = {curve.timestep:.3g}), measured by head-on pair collisions\n"
+        "# (tapsuite calibrate lammps; the wall's e(u) and each value's timestep error: calibration.json)\n"
+        + dump_toml({"restitution": table}))
+    doc = {"scene": str(scene.source), "curve": curve.to_dict(), "restitution_table": table,
+           "wall_minus_pair_max": float(np.max(np.abs(curve.wall - curve.pair))),
+           "timestep_error_max": float(max(curve.pair_err.max(), curve.wall_err.max()))}
+    (out / "calibration.json").write_text(json.dumps(doc, indent=1) + "\n")
+    plot_restitution_curve(curve, out / "calibration.png", edmd_law=scene.make_restitution())
+    return doc
