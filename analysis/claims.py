@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from analysis.exact import spearman_exact
+from analysis.scope import EDWARDS_CURVATURE_REPLICAS
 
 HOLDS, FAILS, UNDECIDED, NOT_RUN = "holds", "fails", "cannot be decided at this size", "not run"
 #: The paper's amplitudes of each claim.
@@ -31,6 +32,13 @@ I_PAPER = {7.5: 164}
 #: Two-sided z for "beyond the error" (95 %), and the narrowing bootstrap's resamples and seed.
 Z = 1.96
 BOOTSTRAP, SEED = 1000, 20120601
+#: Claim 2's "much later": I(A) at least this many times the first tap at which the k = 1
+#: criterion holds (the paper: the k = 1 test passes within a few taps, I(7.5) = 164).
+LATER_FACTOR = 3.0
+#: Claim 4b's power requirement when no nonergodic spread was measured to compare with: a test
+#: that could not see replica averages spread by a quarter of the ensemble's sd (the settling
+#: tolerance's scale) cannot vouch for ergodicity.
+ERGODIC_TOLERANCE_SD = 0.25
 
 
 @dataclass
@@ -125,7 +133,8 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         out.append(Claim("1", "histograms narrow from rho_0 and reach an invariant shape",
                          f"Fig. 1 ({m.label(FIG1_AMPLITUDE)})", ours, v, need))
 
-    # --- 2. the k = 1 test passes early, I(A) is much later
+    # --- 2. the k = 1 test passes early, I(A) is much later: I at least LATER_FACTOR times the
+    # first tap at which the k = 1 criterion holds, beyond I's bootstrap error
     rows, verdicts, needs = [], [], []
     for pa in sorted({I_RISE[0], I_RISE[1], I_FALL[1]}):
         a = m(pa)
@@ -135,14 +144,22 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         k1, i, ise = c.get("first_k1_below"), c.get("I"), c.get("I_se")
         rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)}")
         if c["converged"] and k1 is not None and ise is not None:
-            gap = i - k1
-            verdicts.append(HOLDS if gap > Z * ise and gap > 1 else FAILS if gap <= 1 else UNDECIDED)
+            bar = LATER_FACTOR * max(int(k1), 1)
+            if i - Z * ise > bar:
+                verdicts.append(HOLDS)
+            elif i + Z * ise < bar:
+                verdicts.append(FAILS)
+            else:
+                verdicts.append(UNDECIDED)
+                needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} against {LATER_FACTOR:g} x tap {k1}: a smaller "
+                             "error on I (more replicas)")
         else:
             verdicts.append(UNDECIDED)
             needs.append(f"{m.label(pa)}: {c.get('reason') or c['verdict']}")
     v = (NOT_RUN if not rows else HOLDS if verdicts and all(x == HOLDS for x in verdicts)
          else FAILS if FAILS in verdicts else UNDECIDED)
-    out.append(Claim("2", "D[rho_i, rho_i+1] falls below eps* early, yet I(A) is much later",
+    out.append(Claim("2", f"D[rho_i, rho_i+1] falls below eps* early, yet I(A) is much later (here: I >= "
+                          f"{LATER_FACTOR:g} x the first k = 1 pass, beyond I's error)",
                      f"I(7.5) = {I_PAPER[7.5]}", "; ".join(rows), v, "; ".join(needs)))
 
     # --- 3a. <V> grows with A
@@ -197,64 +214,105 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     out.append(Claim("3b", "I(A) rises from 6.0 to 7.5 and falls from 7.5 to 8.0", "Fig. 3",
                      f"{rtext}; {ftext}", v, need))
 
-    # --- 4. ergodicity: nonergodic at 4.5, 6.5, 7.5 (gap growing as A falls); ergodic at 7.9, 8
-    def erg_of(pa):
-        a = m(pa)
-        if a is None:
-            return None
-        return erg.get(_key(a)) or rep.get(_key(a))
+    # --- 4. ergodicity: nonergodic at 4.5, 6.5, 7.5 (the gap growing as A falls); ergodic at 7.9, 8.
+    # One source for all five amplitudes: the test across replicas when it ran at all of them,
+    # else the trajectory test. A "consistent" verdict counts only with the power to have seen
+    # a violation: its detectable spread at most the smallest spread measured at the nonergodic
+    # amplitudes (or ERGODIC_TOLERANCE_SD when none was measured).
+    amps4 = NONERGODIC + ERGODIC
+    mapped = {pa: m(pa) for pa in amps4}
+    use_rep = all(a is not None and _key(a) in rep for a in mapped.values())
+    src = rep if use_rep else erg
+    res = {pa: (src.get(_key(a)) if a is not None else None) for pa, a in mapped.items()}
 
     def word(e):
         t = str(e.get("outcome") or e.get("verdict", ""))
-        return "nonergodic" if t.startswith("nonergodic") else "ergodic" if t.startswith("consistent") else "undecided"
+        if t.startswith(("nonergodic", "replica averages disagree")):
+            return "nonergodic"
+        return "ergodic" if t.startswith("consistent") else "undecided"
 
-    res = {pa: erg_of(pa) for pa in NONERGODIC + ERGODIC}
-    txt = {pa: (str(e.get("verdict")).split(": could")[0] if e else "not run") for pa, e in res.items()}
+    def detectable(e):
+        return e.get("detectable_fraction") if use_rep else e.get("detectable_shift_sd")
+
     words = {pa: word(e) if e else None for pa, e in res.items()}
-    spreads = {pa: e.get("between_fraction") for pa, e in res.items() if e and "between_fraction" in e}
-    ours = "; ".join(f"{m.label(pa)}: {txt[pa]}" for pa in NONERGODIC)
+    spreads = [res[pa].get("between_fraction") for pa in NONERGODIC
+               if words[pa] == "nonergodic" and res[pa].get("between_fraction") is not None]
+    tol = min(spreads) if spreads else ERGODIC_TOLERANCE_SD
+    powered = {pa: (e is not None and detectable(e) is not None and detectable(e) <= tol) for pa, e in res.items()}
+
+    def txt(pa):
+        e = res[pa]
+        if e is None:
+            return "not run"
+        d = detectable(e)
+        return (str(e.get("verdict")).split(": could")[0].split(": their spread")[0]
+                + (f"; detects spreads >= {d:.2g} sd" if d is not None and words[pa] != "nonergodic" else "")
+                + (f"; spread {e['between_fraction']:.2g} sd" if words[pa] == "nonergodic"
+                   and e.get("between_fraction") is not None else ""))
+
+    source = "across the replicas" if use_rep else "by trajectory"
     ws = [words[pa] for pa in NONERGODIC]
     if None in ws:
         v4a, need4a = NOT_RUN, ""
     elif all(w == "nonergodic" for w in ws):
-        grows = all(spreads.get(x, 0) >= spreads.get(y, 0) for x, y in zip(NONERGODIC[:-1], NONERGODIC[1:]))
-        v4a, need4a = HOLDS if grows else UNDECIDED, "" if grows else "the spread does not grow as A falls"
-    elif any(w == "ergodic" for w in ws):
+        v4a, need4a = HOLDS, ""
+    elif any(w == "ergodic" and powered[pa] for pa, w in zip(NONERGODIC, ws)):
         v4a, need4a = FAILS, ""
     else:
         v4a = UNDECIDED
-        need4a = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC if words[pa] == "undecided")
-    out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5, the gap growing as A falls",
-                     "Fig. 4", ours, v4a, need4a))
+        need4a = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC if words[pa] != "nonergodic")
+    out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5", f"Fig. 4 (tested {source})",
+                     "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in NONERGODIC), v4a, need4a))
+    out.append(Claim("4b", "the ergodicity gap grows as A falls (4.5 > 6.5 > 7.5)", "Fig. 4",
+                     "spreads " + ", ".join(f"{m.label(pa)}: {res[pa]['between_fraction']:.2g} sd"
+                                           for pa in NONERGODIC if res[pa] and res[pa].get("between_fraction")
+                                           is not None) if use_rep else "",
+                     NOT_RUN if None in ws else UNDECIDED,
+                     "errors on each amplitude's spread (a replica bootstrap of the test), which are not computed"))
     ws = [words[pa] for pa in ERGODIC]
-    ours = "; ".join(f"{m.label(pa)}: {txt[pa]}" for pa in ERGODIC)
     if None in ws:
-        v4b, need4b = NOT_RUN, ""
-    elif all(w == "ergodic" for w in ws):
-        v4b, need4b = HOLDS, ""
+        v4c, need4c = NOT_RUN, ""
+    elif all(w == "ergodic" and powered[pa] for pa, w in zip(ERGODIC, ws)):
+        v4c, need4c = HOLDS, ""
     elif any(w == "nonergodic" for w in ws):
-        v4b, need4b = FAILS, ""
+        v4c, need4c = FAILS, ""
     else:
-        v4b = UNDECIDED
-        need4b = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in ERGODIC if words[pa] == "undecided")
-    out.append(Claim("4b", "consistent with ergodic at A = 7.9 and 8.0", "Fig. 4", ours, v4b, need4b))
+        v4c = UNDECIDED
+        need4c = (f"power: a detectable spread <= {tol:.2g} sd (the smallest nonergodic spread measured, or "
+                  f"{ERGODIC_TOLERANCE_SD:g} sd) at both amplitudes: more replicas or taps")
+    out.append(Claim("4c", "consistent with ergodic at A = 7.9 and 8.0", f"Fig. 4 (tested {source})",
+                     "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in ERGODIC), v4c, need4c))
 
-    # --- 5. Edwards: the log ratio is linear only locally
+    # --- 5. Edwards: the log ratio is linear only locally. Holds when a pair's curvature test
+    # rejects the linear form after Holm's correction over the pairs and a tail of the ratio
+    # departs from the line (the paper's saturation or drop); the directions are reported.
     edw, skipped = summary.get("edwards") or [], summary.get("edwards_skipped") or []
+    alpha = summary["settings"]["alpha"]
+    lo, hi = EDWARDS_CURVATURE_REPLICAS
     if edw:
-        parts = []
-        for e in edw:
-            tails = ", ".join(f"{k.replace('_', ' ')} {t['direction']} (z = {t['z']:+.1f})"
-                              for k, t in (e.get("tails") or {}).items() if t.get("fails"))
-            parts.append(f"{e['amplitudes'][0]:g}/{e['amplitudes'][1]:g}: {e['verdict']}"
-                         + (f" ({tails})" if tails else ""))
-        nonlinear = any(e["verdict"] == "nonlinear" for e in edw)
-        v5 = HOLDS if nonlinear else UNDECIDED
-        need5 = "" if nonlinear else "linear within the errors, which at this size cannot exclude the paper's curvature (5000-10000 replicas per amplitude)"
+        ps = [e.get("f_p_value") if e.get("f_p_value") is not None else 1.0 for e in edw]
+        order = np.argsort(ps)
+        rejected = np.zeros(len(ps), dtype=bool)
+        for rank, i in enumerate(order):          # Holm: step down until the first non-rejection
+            if ps[i] <= alpha / (len(ps) - rank):
+                rejected[i] = True
+            else:
+                break
+        parts, shape = [], False
+        for e, rej in zip(edw, rejected):
+            tails = [f"{k.replace('_', ' ')} {t['direction']} (z = {t['z']:+.1f})"
+                     for k, t in (e.get("tails") or {}).items() if t.get("fails")]
+            shape |= bool(rej and tails)
+            parts.append(f"{e['amplitudes'][0]:g}/{e['amplitudes'][1]:g}: curvature p = "
+                         f"{e.get('f_p_value', float('nan')):.2g}{' (rejects, Holm)' if rej else ''}"
+                         + (f", {', '.join(tails)}" if tails else ""))
+        v5 = HOLDS if shape else UNDECIDED
+        need5 = "" if shape else (f"no pair's curvature rejects the line after Holm with a departing tail; at "
+                                  f"this size that cannot exclude the paper's curvature ({lo}-{hi} replicas per amplitude)")
         ours5 = "; ".join(parts)
     else:
         v5, ours5 = UNDECIDED, f"no pair testable ({len(skipped)} skipped: too few counts in the overlap)"
-        need5 = "5000-10000 replicas per amplitude for the curvature"
+        need5 = f"{lo}-{hi} replicas per amplitude for the curvature"
     out.append(Claim("5", "the log ratio of neighbouring invariant histograms is linear only locally",
                      "Fig. 5", ours5, v5, need5))
     return out

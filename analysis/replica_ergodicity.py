@@ -24,6 +24,17 @@ The test is a one-way random-effects ANOVA on **batch means** (Sokal 1997; Gelma
    probability at level alpha is sqrt((lambda* - 1) MS_within / b), lambda* =
    F_crit(1 - alpha) / F(1 - power) (``detectable_fraction``, in ensemble sd).
 
+Before the comparison, a **stationarity check**: per replica, the least-squares trend of its
+batch means against the batch index, against the variance stationary series give that slope
+(sigma_batch^2 / sum k^2); a replica still relaxing from its own start, or a drift common to
+all, fails it, and the verdict is "cannot tell" (a longer
+burn-in or more taps would tell). A rejection of equal averages is worded for what it shows:
+the replica averages disagree over the taps tested, which is broken ergodicity *or* mixing
+slower than the window (a slow relaxation that Sokal's window misses makes batch means
+correlated and inflates F: an AR(1) with a 10 %-variance component of tau ~ 400 taps is
+flagged in most ensembles of 1500 taps). It is a Gelman-Rubin-type check of the sample,
+not a proof of nonergodicity.
+
 What it can and cannot see: it compares first moments only. Replicas whose averages agree
 but whose histograms differ in shape pass it; the trajectory test of
 :mod:`analysis.ergodicity` compares whole distributions. Batches shorter than
@@ -62,6 +73,8 @@ class ReplicaErgodicity:
     batch_taps: int
     f_statistic: float
     p_value: float
+    drift_statistic: float     # F of the replicas' batch-mean trends against their stationary variance
+    drift_p_value: float       # < alpha: the replicas still drift in the window: cannot tell
     alpha: float
     between_fraction: float    # sd of the replicas' asymptotic means / ensemble sd (estimate)
     detectable_fraction: float  # the smallest such fraction seen with 80 % probability
@@ -101,8 +114,8 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
     sd = float(x.std(ddof=1))
     if b < MIN_BATCHES:
         need = int(math.ceil(MIN_BATCHES * BATCH_TAUS * tau))
-        return ReplicaErgodicity(r_count, taps, burn_in, tau, b, 0, math.nan, math.nan, alpha, math.nan,
-                                 math.nan, sd, f"cannot tell: {taps} taps after burn-in are "
+        return ReplicaErgodicity(r_count, taps, burn_in, tau, b, 0, math.nan, math.nan, math.nan, math.nan,
+                                 alpha, math.nan, math.nan, sd, f"cannot tell: {taps} taps after burn-in are "
                                  f"{taps / tau:.0f} autocorrelation times (tau_int = {tau:.1f}); "
                                  f"the test needs {need} taps ({MIN_BATCHES} batches of {BATCH_TAUS:g} tau_int)")
     m = taps // b
@@ -115,13 +128,25 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
         raise ValueError(f"{where}: every batch mean equals its replica's: the series are constant")
     f = float(ms_between / ms_within)
     p = float(stats.f.sf(f, d1, d2))
+    # Stationarity: each replica's least-squares trend of its batch means over the batch
+    # index. Stationary series give slopes of variance sigma_batch^2 / sum k^2 whatever each
+    # replica's own mean; a replica still relaxing from its own start, or a drift common to
+    # all, inflates them. F(R, R (b - 1)) against the within-replica batch variance.
+    k = np.arange(b) - (b - 1) / 2.0
+    slopes = means @ k / np.sum(k * k)
+    f_drift = float(np.mean(slopes ** 2) / (ms_within / np.sum(k * k)))
+    p_drift = float(stats.f.sf(f_drift, r_count, d2))
     lam = stats.f.ppf(1 - alpha, d1, d2) / stats.f.ppf(1 - power, d1, d2)
     detectable = math.sqrt((lam - 1.0) * ms_within / b) / sd
     between = math.sqrt(max(0.0, (ms_between - ms_within) / b)) / sd
-    if p < alpha:
-        verdict = (f"nonergodic: the replicas' averages differ (F = {f:.2f}, p = {p:.2g}); their "
-                   f"spread is {between:.2f} ensemble sd")
+    if p_drift < alpha:
+        verdict = (f"cannot tell: the replicas still drift within the {b * m} taps tested (drift F = "
+                   f"{f_drift:.2f}, p = {p_drift:.2g}): a longer burn-in or more taps")
+    elif p < alpha:
+        verdict = (f"replica averages disagree (F = {f:.2f}, p = {p:.2g}): their spread is {between:.2f} "
+                   f"ensemble sd over {b * m} taps: nonergodic, or mixing slower than the window")
     else:
         verdict = (f"consistent with ergodic (p = {p:.2g}): could detect replica averages spread by "
                    f">= {detectable:.2f} ensemble sd")
-    return ReplicaErgodicity(r_count, taps, burn_in, tau, b, m, f, p, alpha, between, detectable, sd, verdict)
+    return ReplicaErgodicity(r_count, taps, burn_in, tau, b, m, f, p, f_drift, p_drift, alpha, between,
+                             detectable, sd, verdict)

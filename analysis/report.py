@@ -178,7 +178,8 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
 def _replica_ergodicity(data, conv, alpha, notes) -> dict:
     """Per amplitude, the continued replicas as trajectories (analysis.replica_ergodicity),
     from tap I(A) + 1 on (past the equilibrium step), or from the middle tap when the ensemble
-    has not converged (a transient common to all replicas then only makes the test conservative)."""
+    has not converged; replicas still relaxing there are caught by the test's stationarity
+    check ("cannot tell"), most of the time (docs/analysis.md)."""
     out = {}
     for a, c in sorted(conv.items()):
         e = np.asarray(data.ensembles[a], dtype=np.float64)

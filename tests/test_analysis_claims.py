@@ -22,13 +22,17 @@ def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinea
         for a in PAPER}
     rep = {}
     for a, s in zip((4.5, 6.5, 7.5), rep_spread):
-        rep[repr(float(factor * a))] = {"verdict": f"nonergodic: the replicas' averages differ (F = 9, p = 1e-9); "
-                                                   f"their spread is {s} ensemble sd", "between_fraction": s}
+        rep[repr(float(factor * a))] = {"verdict": f"replica averages disagree (F = 9, p = 1e-9): their spread "
+                                                   f"is {s} ensemble sd over 200 taps", "between_fraction": s,
+                                        "detectable_fraction": 0.08}
     for a in (6.0, 7.9, 8.0):
         rep[repr(float(factor * a))] = {"verdict": "consistent with ergodic (p = 0.4): could detect replica "
-                                                   "averages spread by >= 0.08 ensemble sd", "between_fraction": 0.01}
+                                                   "averages spread by >= 0.08 ensemble sd", "between_fraction": 0.01,
+                                        "detectable_fraction": 0.08}
     edw = [{"amplitudes": [factor * 6.0, factor * 6.5], "verdict": edwards,
-            "tails": {"high_volume": {"fails": edwards == "nonlinear", "direction": "above the line", "z": 4.0}}}]
+            "f_p_value": 1e-6 if edwards == "nonlinear" else 0.4,
+            "tails": {"high_volume": {"fails": edwards == "nonlinear", "direction": "above the line", "z": 4.0}}},
+           {"amplitudes": [factor * 6.5, factor * 7.5], "verdict": "linear", "f_p_value": 0.3, "tails": {}}]
     return {"amplitudes": amps, "convergence": conv, "replica_ergodicity": rep, "ergodicity": {},
             "edwards": edw, "edwards_skipped": [], "settings": {"alpha": 0.01}}
 
@@ -49,16 +53,33 @@ def _verdicts(claims):
 
 def test_the_paper_s_numbers_make_every_claim_hold():
     v = _verdicts(judge(_summary(), _ensembles()))
-    assert v == {"1": HOLDS, "2": HOLDS, "3a": HOLDS, "3b": HOLDS, "4a": HOLDS, "4b": HOLDS, "5": HOLDS}
+    # 4b (the gap grows as A falls) has no errors on the spreads: never decided
+    assert v == {"1": HOLDS, "2": HOLDS, "3a": HOLDS, "3b": HOLDS, "4a": HOLDS, "4b": UNDECIDED, "4c": HOLDS,
+                 "5": HOLDS}
 
 
 def test_the_opposite_numbers_make_them_fail():
     s = _summary(volume_slope=-1.0, rep_spread=(0.3, 0.4, 0.5))
     s["convergence"][repr(8.0)]["I"] = 300                   # I keeps rising from 7.5 to 8
-    s["replica_ergodicity"][repr(7.9)]["verdict"] = "nonergodic: ..."
+    s["replica_ergodicity"][repr(7.9)]["verdict"] = "replica averages disagree (F = 5, p = 1e-5): ..."
     s["replica_ergodicity"][repr(4.5)]["verdict"] = "consistent with ergodic (p = 0.3): could detect ..."
+    for a in PAPER:                                          # I right after the k = 1 pass
+        s["convergence"][repr(a)].update(I=5, I_se=0.5)
+    s["convergence"][repr(8.0)].update(I=9, I_se=0.5)
     v = _verdicts(judge(s, _ensembles(narrow=False)))
-    assert v["1"] == FAILS and v["3a"] == FAILS and v["3b"] == FAILS and v["4a"] == FAILS and v["4b"] == FAILS
+    assert v["1"] == FAILS and v["2"] == FAILS and v["3a"] == FAILS and v["3b"] == FAILS
+    assert v["4a"] == FAILS and v["4c"] == FAILS
+
+
+def test_consistent_without_power_is_not_ergodic():
+    s = _summary()
+    for a in (7.9, 8.0):                       # could only see spreads of 0.5 sd; the nonergodic ones are 0.3-0.5
+        s["replica_ergodicity"][repr(a)]["detectable_fraction"] = 0.5
+    cl = {c.id: c for c in judge(s, _ensembles())}
+    assert cl["4c"].verdict == UNDECIDED and "power" in cl["4c"].to_decide
+    s["replica_ergodicity"][repr(4.5)]["verdict"] = "consistent with ergodic (p = 0.3): ..."
+    s["replica_ergodicity"][repr(4.5)]["detectable_fraction"] = 0.9     # a weak non-rejection
+    assert {c.id: c.verdict for c in judge(s, _ensembles())}["4a"] == UNDECIDED
 
 
 def test_wide_errors_cannot_decide_and_say_what_would():
@@ -77,10 +98,10 @@ def test_wide_errors_cannot_decide_and_say_what_would():
 
 def test_the_amplitude_map_and_missing_amplitudes():
     v = _verdicts(judge(_summary(factor=0.8), _ensembles(factor=0.8), amplitude_factor=0.8))
-    assert set(v.values()) == {HOLDS}
+    assert set(v.values()) == {HOLDS, UNDECIDED} and v["4b"] == UNDECIDED
     s = _summary(factor=0.8)
     v = _verdicts(judge(s, _ensembles(factor=0.8), amplitude_factor=1.0))   # forgot the map:
-    assert v["4a"] == NOT_RUN and v["4b"] == NOT_RUN      # 4.5, 6.5, 7.5, 7.9, 8 are not in 3.6 ... 6.4
+    assert v["4a"] == NOT_RUN and v["4c"] == NOT_RUN      # 4.5, 6.5, 7.5, 7.9, 8 are not in 3.6 ... 6.4
 
 
 def test_a_real_summary_is_judged_and_tabulated():
@@ -89,7 +110,7 @@ def test_a_real_summary_is_judged_and_tabulated():
     d = VolumeData(source="x", measure="volume", amplitudes=list(ens), ensembles=ens)
     summary, _ = analyze(d, K=10, bootstrap=20)
     claims = judge(copy.deepcopy(summary), ens)
-    assert [c.id for c in claims] == ["1", "2", "3a", "3b", "4a", "4b", "5"]
+    assert [c.id for c in claims] == ["1", "2", "3a", "3b", "4a", "4b", "4c", "5"]
     assert all(c.verdict in (HOLDS, FAILS, UNDECIDED, NOT_RUN) for c in claims)
     md = claims_markdown(claims)
     assert md.count("\n") == len(claims) + 1 and "**" in md

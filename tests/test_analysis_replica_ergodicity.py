@@ -31,11 +31,30 @@ def test_f_statistic_is_scipys_one_way_anova_on_the_batch_means():
 
 
 def test_ergodic_replicas_alarm_at_about_the_level():
-    # 300 ergodic ensembles at alpha = 0.01: 3 false alarms expected; >= 10 has
-    # probability < 1e-3 under the binomial, so a miscalibrated test (correlated batch
+    # 300 ergodic ensembles at alpha = 0.01: 3 false alarms expected of each check; >= 10
+    # has probability < 1e-3 under the binomial, so a miscalibrated test (correlated batch
     # means would inflate F) fails here.
-    alarms = sum(replica_ergodicity(_replicas(s), burn_in=0).p_value < 0.01 for s in range(300))
-    assert alarms < 10
+    res = [replica_ergodicity(_replicas(s), burn_in=0) for s in range(300)]
+    assert sum(r.p_value < 0.01 for r in res) < 10
+    assert sum(r.drift_p_value < 0.01 for r in res) < 10
+    assert sum(r.verdict.startswith("consistent") for r in res) > 280
+
+
+def _relaxing(seed, r=32, taps=1500, left=np.exp(-1.0), tau=300.0):
+    """Each replica relaxing from its own start (an offset of 1 sd, e^-1 of it left at the
+    burn-in, decaying over tau taps): ergodic, but not yet stationary."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(taps)
+    return _replicas(seed, r, taps) + left * rng.normal(size=(r, 1)) * np.exp(-t / tau)
+
+
+def test_replicas_still_relaxing_are_not_called_either_way():
+    res = [replica_ergodicity(_relaxing(s), burn_in=0) for s in range(40)]
+    flagged = sum(r.verdict.startswith("cannot tell: the replicas still drift") for r in res)
+    wrong = sum(r.verdict.startswith("replica averages disagree") for r in res)
+    # measured: 31 of 40 flagged as drifting, 5 called "disagree" (the transient's remnant does
+    # spread the averages over this window), 4 "consistent"
+    assert flagged >= 26 and wrong <= 8, (flagged, wrong)
 
 
 def test_power_at_the_reported_detectable_spread():
@@ -47,9 +66,10 @@ def test_power_at_the_reported_detectable_spread():
     assert 0.6 <= np.mean(caught) <= 0.95
 
 
-def test_nonergodic_replicas_are_named_with_their_spread():
+def test_replicas_with_their_own_averages_are_named_with_their_spread():
     res = replica_ergodicity(_replicas(7, offsets=1.0), burn_in=0)
-    assert res.verdict.startswith("nonergodic")
+    assert res.verdict.startswith("replica averages disagree"), res.verdict
+    assert res.drift_p_value > 0.01          # a stationary offset is not a drift
     assert res.between_fraction == pytest.approx(1.0 / np.sqrt(2.0), rel=0.35)  # sd 1 offsets, sd sqrt(2) total
 
 
