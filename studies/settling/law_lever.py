@@ -11,6 +11,8 @@ preparation). The question it answers: does a law with a residual floor (elastic
 speed) or stronger low-speed dissipation make a settled tap cheap? (docs/settling.md)
 A run stops a tap early past 1.5e8 events; `power_u0_0.3` was stopped by hand during its
 first tap (t = 75) once its event rate was clear, and `default` during its third (t = 130).
+The committed records were made by this code run as a scratch script, under short names
+(def, u03, thr03, tab03) that were then relabelled to the law names below.
 """
 from __future__ import annotations
 
