@@ -26,7 +26,8 @@ def test_every_declared_key_is_in_the_docs_and_every_table_is_declared():
         for k in t.keys:
             assert f"`{t.name + '.' if t.name else ''}{k.name}`" in doc
     assert {t.name for t in schema.tables()} >= {"", "system", "restitution", "preparation", "tapping",
-                                                 "settling", "ensemble", "trajectory", "snapshots", "lammps"}
+                                                 "settling", "ensemble", "trajectory", "snapshots", "lammps",
+                                                 "liggghts"}
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "studies").glob("**/scene.toml")),

@@ -13,6 +13,8 @@ Modules:
 * :mod:`validation.lammps_adapter` -- the LAMMPS engine (an :class:`edmd.engines.Engine`,
   run by ``edmd.ensemble.run_ensemble`` on the executors of :mod:`edmd.executors` or as
   ``-partition`` worlds, :class:`validation.lammps_partition.PartitionExecutor`).
+* :mod:`validation.liggghts_scene` -- the scene's ``[liggghts]`` table (``[lammps]``'s contact
+  keys, Poisson's ratio, timeout; :func:`liggghts_setup` falls back on ``[lammps]``).
 * :mod:`validation.liggghts_engine` -- one replica through LIGGGHTS 3.8;
   :mod:`validation.liggghts_adapter` -- the LIGGGHTS engine.
 * :mod:`validation.compare` -- engine-vs-engine report; :mod:`validation.structure` --

@@ -24,7 +24,7 @@ and one verdict per claim: ``claim``, ``status`` ("holds", "fails" or "no power"
 ``holds`` (True, False, or None for no power) and ``detail``.
 
 The two stores must hold the same protocol (:func:`scene_differences`: the stored scenes'
-tables except the engine-specific ``[lammps]``, the outputs ``[snapshots]``, the
+tables except the engine-specific ``[lammps]`` and ``[liggghts]``, the outputs ``[snapshots]``, the
 ``[trajectory]`` compare does not read, the labels and ``[ensemble] seed``; and the stores'
 N, box, taps, replicas and amplitudes). Different scenes are refused
 (:class:`SceneMismatch`, naming every difference) unless ``allow_different=True``, which
@@ -59,9 +59,9 @@ MEASURES = ("volume", "bulk_volume")
 SIGMA = 2.0  # means agree when |difference| <= SIGMA * combined standard error
 _MEASURE_WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Scene tables and keys that are not the protocol of the ensembles being compared: labels,
-#: the engine-specific [lammps] table, the outputs [snapshots], the long trajectory (compare
+#: the engine-specific [lammps] and [liggghts] tables, the outputs [snapshots], the long trajectory (compare
 #: reads the ensembles only) and the seed (which beds: pairing is read from the seeds).
-NOT_PROTOCOL = ("name", "description", "lammps", "snapshots", "trajectory", "ensemble.seed")
+NOT_PROTOCOL = ("name", "description", "lammps", "liggghts", "snapshots", "trajectory", "ensemble.seed")
 #: The Spearman trend claim holds from this rank correlation on (with p <= alpha).
 RHO_SAME_RANKING = 0.8
 

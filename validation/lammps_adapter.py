@@ -61,11 +61,13 @@ def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int, 
     }
 
 
-def soft_sphere_metadata(scene, table: str = "lammps", **more) -> dict:
+def soft_sphere_metadata(scene, table: str = "lammps", *, setup=None, **more) -> dict:
     """The store metadata of a soft-sphere engine: how its beds were made, what ``events``
-    counts, and the validated ``[lammps]`` parameters under ``table``."""
+    counts, and the validated parameters (``setup``, a :class:`validation.lammps_scene.LammpsSetup`;
+    by default the scene's ``[lammps]`` one) under ``table``."""
+    setup = lammps_setup(scene) if setup is None else setup
     return {"beds": "edmd.ensemble.prepare_scene_bed(scene, replica seed), exported with %.17g",
-            "events": "timesteps per interval", table: dict(lammps_setup(scene).to_dict(), **more)}
+            "events": "timesteps per interval", table: dict(setup.to_dict(), **more)}
 
 
 def _extra_fields(scene) -> tuple[str, ...]:

@@ -25,6 +25,10 @@ and registered with the scene schema when this module is imported (the
 (``<file>: [lammps] key = value: why``), and docs/scenes.md's table of keys lists its keys.
 Errors are :class:`LammpsSceneError`, a :class:`edmd.scene.SceneError`. The timestep guard
 (:func:`check_timestep`) raises :class:`TimestepGuardError` saying which key to change and to what.
+
+The LIGGGHTS leg's ``[liggghts]`` table (:mod:`validation.liggghts_scene`) shares the contact
+keys declared here and goes through the same reading (:func:`params_from_table`) and setup
+(:func:`soft_sphere_setup`); :attr:`LammpsParams.table` names the table in every message.
 """
 
 from __future__ import annotations
@@ -43,15 +47,22 @@ __all__ = [
     "TimestepGuardError",
     "LammpsParams",
     "validate_lammps_table",
+    "params_from_table",
     "resolve_restitution",
     "check_timestep",
     "TIMESTEP_GUARD_DIVISOR",
     "LammpsSetup",
     "lammps_setup",
+    "soft_sphere_setup",
+    "LAMMPS_TABLE",
 ]
 
 #: The guard: dt <= t_c(v_max) / TIMESTEP_GUARD_DIVISOR.
 TIMESTEP_GUARD_DIVISOR = 10.0
+#: The code whose parameters a soft-sphere table holds, for messages; and why it has one e.
+_CODE = {"lammps": "LAMMPS", "liggghts": "LIGGGHTS"}
+_ONE_E = {"lammps": "LAMMPS's coeff_restitution damping gives one constant e",
+          "liggghts": "LIGGGHTS' coefficientRestitution gives one constant e"}
 
 class LammpsSceneError(SceneError):
     """A malformed ``[lammps]`` table (or a restitution LAMMPS cannot honour)."""
@@ -79,6 +90,8 @@ class LammpsParams:
     integrator: str = "nve"
     neighbor_skin: float = 0.3
     source: str = "<table>"
+    #: the scene table they were read from (messages name it): "lammps", or "liggghts"
+    table: str = "lammps"
 
     @property
     def timestep(self) -> float:
@@ -96,6 +109,7 @@ class LammpsParams:
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        del d["table"]  # the store's metadata names its scene table itself
         d["timestep"] = self.timestep
         return d
 
@@ -148,10 +162,16 @@ def validate_lammps_table(table: Mapping | None, *, source: str = "<scene>") -> 
         raise LammpsSceneError(
             f"{source}: no [lammps] table; the soft-sphere leg needs at least "
             f"[lammps] contact_time (or [lammps] stiffness)")
+    return params_from_table(LAMMPS_TABLE, table, source=source)
+
+
+def params_from_table(decl: Table, table: Mapping, *, source: str = "<scene>") -> LammpsParams:
+    """A soft-sphere table's raw mapping (``decl``: ``[lammps]`` or a table that shares its
+    contact keys, ``[liggghts]``) validated into :class:`LammpsParams`; errors name ``decl``."""
     if isinstance(table, Mapping) and not isinstance(table, dict):
         table = dict(table)
-    v = LAMMPS_TABLE.read(table, source)
-    _check_lammps(v, TableContext(LAMMPS_TABLE, {"lammps": v}, source))
+    v = decl.read(table, source)
+    _check_lammps(v, TableContext(decl, {decl.name: v}, source))
     model, vref = v["contact_model"], v["reference_speed"]
     if v["contact_time"] is not None:
         t_c = v["contact_time"]
@@ -164,8 +184,8 @@ def validate_lammps_table(table: Mapping | None, *, source: str = "<scene>") -> 
         timestep_fraction=v["timestep_fraction"], max_overlap_fraction=v["max_overlap_fraction"],
         overlap_check_every=v["overlap_check_every"], settle=v["settle"],
         settle_kinetic_energy=v["settle_kinetic_energy"], settle_check_interval=v["settle_check_interval"],
-        restitution=v["restitution"], integrator=v["integrator"], neighbor_skin=v["neighbor_skin"],
-        source=source,
+        restitution=v["restitution"], integrator=v.get("integrator", "nve"),
+        neighbor_skin=v["neighbor_skin"], source=source, table=decl.name,
     )
 
 
@@ -177,7 +197,8 @@ def resolve_restitution(restitution_table: Mapping | None, params: LammpsParams)
     other law has no LAMMPS counterpart: the scene must state the constant e to use as
     ``[lammps].restitution``, and comparisons then test the protocol, not the law.
     """
-    src = params.source
+    src, t = params.source, params.table
+    code = _CODE.get(t, t)
     law = None if restitution_table is None else restitution_table.get("law")
     if law == "constant":
         e = restitution_table.get("e")
@@ -185,14 +206,14 @@ def resolve_restitution(restitution_table: Mapping | None, params: LammpsParams)
             raise LammpsSceneError(f"{src}: [restitution] e = {show(e)}: must be a number in (0, 1]")
         if params.restitution is not None and not math.isclose(params.restitution, e, rel_tol=1e-12):
             raise LammpsSceneError(
-                f"{src}: [lammps] restitution = {show(params.restitution)}: contradicts "
-                f"[restitution] e = {show(e)} of the constant law; drop [lammps] restitution")
+                f"{src}: [{t}] restitution = {show(params.restitution)}: contradicts "
+                f"[restitution] e = {show(e)} of the constant law; drop [{t}] restitution")
         return float(e)
     if params.restitution is None:
         raise LammpsSceneError(
-            f"{src}: [restitution] law = {show(law)}: has no LAMMPS counterpart (LAMMPS's "
-            f"coeff_restitution damping gives one constant e); state the constant e LAMMPS "
-            f"should use as [lammps] restitution, or use law = \"constant\"")
+            f"{src}: [restitution] law = {show(law)}: has no {code} counterpart ({_ONE_E[t]}); "
+            f"state the constant e {code} "
+            f"should use as [{t}] restitution, or use law = \"constant\"")
     return float(params.restitution)
 
 
@@ -213,11 +234,11 @@ def check_timestep(params: LammpsParams, *, amplitude_max: float, layer_height: 
         digits = 2 - math.floor(math.log10(need))  # three significant figures, rounded down
         need = math.floor(need * 10 ** digits) / 10 ** digits
         raise TimestepGuardError(
-            f"{params.source}: [lammps] timestep_fraction = {params.timestep_fraction:g}: gives "
+            f"{params.source}: [{params.table}] timestep_fraction = {params.timestep_fraction:g}: gives "
             f"dt = {dt:.4g}, above the guard t_c(v_max)/{TIMESTEP_GUARD_DIVISOR:g} = {limit:.4g}: "
             f"at the fastest impact the scene can produce (v_max = {v_max:.3g} sqrt(g a), "
             f"A_max = {amplitude_max:g}) the {params.contact_model} contact lasts only "
-            f"{t_fast:.4g}. Set [lammps] timestep_fraction <= {need:.3g} (changing contact_time alone does "
+            f"{t_fast:.4g}. Set [{params.table}] timestep_fraction <= {need:.3g} (changing contact_time alone does "
             f"not help: dt and t_c(v_max) scale together)")
     return v_max
 
@@ -253,16 +274,24 @@ def lammps_setup(scene) -> LammpsSetup:
     """
     source = getattr(scene, "source", "<scene>")
     table = scene.lammps
-    params = validate_lammps_table(table, source=source)
+    return soft_sphere_setup(scene, validate_lammps_table(table, source=source), table)
+
+
+def soft_sphere_setup(scene, params: LammpsParams, table: Mapping) -> LammpsSetup:
+    """The setup of a soft-sphere leg from its validated table (``params``, read from the raw
+    ``table``) and the rest of ``scene``: the settle default, the restitution, the guard
+    (:func:`lammps_setup`; the LIGGGHTS leg's ``[liggghts]`` table goes through here too)."""
+    source = params.source
     tapping = scene.tapping
     if "settle" not in table and scene.settling.rule != "fixed":
-        # soft spheres come to rest: settled when the kinetic energy is below the [lammps]
+        # soft spheres come to rest: settled when the kinetic energy is below the table's
         # threshold, checked every interval/50, at most the interval (as the EDMD cap)
         params = _replace(params, settle="kinetic_energy", settle_check_interval=float(tapping.interval) / 50.0)
     e = resolve_restitution(scene.restitution, params)
     gravity = float(scene.system.gravity)
     if not gravity > 0:
-        raise LammpsSceneError(f"{source}: [system] gravity = {show(gravity)}: must be > 0 for the LAMMPS leg")
+        raise LammpsSceneError(f"{source}: [system] gravity = {show(gravity)}: must be > 0 for the "
+                               f"{_CODE.get(params.table, params.table)} leg")
     amps = tuple(float(a) for a in tapping.amplitudes)
     v_max = check_timestep(params, amplitude_max=max(amps), layer_height=float(tapping.bottom_layer_height),
                            gravity=gravity)

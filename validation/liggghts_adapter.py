@@ -6,16 +6,17 @@ replica seed (so LIGGGHTS, LAMMPS and EDMD stores are paired replica by replica)
 tap and measurements, the same Hertz contact (LIGGGHTS' Young's modulus from the LAMMPS
 stiffness).
 
-Its scene table is, for now, the LAMMPS leg's ``[lammps]`` (:func:`liggghts_setup`: the
-same validation and timestep guard, plus the Hertz-only rule), so one scene runs in both
-soft-sphere codes with the same contact time, timestep and overlap guard. The store gets
-``engine = "liggghts"``, the LIGGGHTS version, ``events`` = timesteps per interval, the
-per-tap ``max_overlap`` (diameters) and ``tapped``, and in its metadata under
-``"liggghts"`` the validated parameters, Young's modulus, Poisson's ratio and the per-replica
-timeout. Each replica is one ``liggghts`` process under that timeout (default
-:data:`TIMEOUT` seconds; ``$TAPSUITE_LIGGGHTS_TIMEOUT`` overrides it). A missing binary or
-an overlap beyond ``max_overlap_fraction`` stops the run (``fatal``); a replica that times out
-or fails is reported and the others go on.
+Its scene table is ``[liggghts]`` (:mod:`validation.liggghts_scene`: ``[lammps]``'s contact
+keys, Poisson's ratio and the per-replica ``timeout``), or, in a scene without one, the LAMMPS
+leg's ``[lammps]`` (the fallback: one scene runs in both soft-sphere codes with the same
+contact time, timestep and overlap guard). The store gets ``engine = "liggghts"``, the
+LIGGGHTS version, ``events`` = timesteps per interval, the per-tap ``max_overlap``
+(diameters) and ``tapped``, and in its metadata under ``"liggghts"`` the validated
+parameters, Young's modulus, Poisson's ratio, the per-replica timeout and the table read
+(``scene_table``). Each replica is one ``liggghts`` process under that timeout
+(``[liggghts] timeout``, default :data:`TIMEOUT` seconds; ``$TAPSUITE_LIGGGHTS_TIMEOUT``, if
+set, overrides the scene). A missing binary or an overlap beyond ``max_overlap_fraction``
+stops the run (``fatal``); a replica that times out or fails is reported and the others go on.
 """
 from __future__ import annotations
 
@@ -32,21 +33,19 @@ from edmd.scene import Scene
 
 from .lammps_adapter import EXTRA_PER_TAP, soft_sphere_metadata
 from .lammps_engine import export_bed
-from .lammps_scene import LammpsSceneError, lammps_setup
-from .liggghts_engine import (POISSON_RATIO, LiggghtsMissing, LiggghtsOverlapError, find_liggghts,
-                              liggghts_version, run_liggghts_taps, youngs_modulus)
+from .lammps_scene import LammpsSceneError
+from .liggghts_engine import (LiggghtsMissing, LiggghtsOverlapError, find_liggghts, liggghts_version,
+                              run_liggghts_taps, youngs_modulus)
+from .liggghts_scene import TIMEOUT, LiggghtsSetup, liggghts_setup
 
-__all__ = ["LIGGGHTS", "TIMEOUT", "liggghts_setup", "run_liggghts_unit", "unit_timeout"]
+__all__ = ["LIGGGHTS", "TIMEOUT", "check_scene", "liggghts_setup", "run_liggghts_unit", "unit_timeout"]
 
-#: Seconds one replica may take before its LIGGGHTS process is killed (and the unit reported failed).
-TIMEOUT = 3600.0
-
-
-def unit_timeout() -> float:
-    """The per-replica timeout: ``$TAPSUITE_LIGGGHTS_TIMEOUT`` seconds, else :data:`TIMEOUT`."""
+def unit_timeout(setup: LiggghtsSetup | None = None) -> float:
+    """The per-replica timeout: ``$TAPSUITE_LIGGGHTS_TIMEOUT`` seconds if set (an override),
+    else the scene's ``[liggghts] timeout`` (``setup``), else :data:`TIMEOUT`."""
     text = os.environ.get("TAPSUITE_LIGGGHTS_TIMEOUT")
     if not text:
-        return TIMEOUT
+        return TIMEOUT if setup is None else setup.timeout
     try:
         value = float(text)
     except ValueError:
@@ -56,17 +55,12 @@ def unit_timeout() -> float:
     return value
 
 
-def liggghts_setup(scene):
-    """The LAMMPS leg's validated setup (:func:`validation.lammps_scene.lammps_setup`) for
-    LIGGGHTS: Hertz only, and the binary must be installed (errors before any work)."""
-    setup = lammps_setup(scene)
-    if setup.params.contact_model != "hertz":
-        raise LammpsSceneError(
-            f"[lammps].contact_model = {setup.params.contact_model!r} in {setup.params.source}: the LIGGGHTS "
-            "leg offers the Hertz contact only (LIGGGHTS' Hooke stiffness depends on a characteristic "
-            "velocity, another parametrisation than LAMMPS' hooke k); use contact_model = 'hertz'")
+def check_scene(scene) -> LiggghtsSetup:
+    """The engine's check before any file or work: the scene's table
+    (:func:`validation.liggghts_scene.liggghts_setup`), the binary, the timeout override."""
+    setup = liggghts_setup(scene)
     find_liggghts()
-    unit_timeout()
+    unit_timeout(setup)
     return setup
 
 
@@ -76,13 +70,15 @@ def run_liggghts_unit(scene_text: str, amplitude: float, replica: int, seed: int
     ``snapshot_every`` > 0, as :func:`edmd.ensemble.run_unit`)."""
     t0 = time.perf_counter()
     scene = Scene.loads(scene_text, source=source)
-    setup = liggghts_setup(scene)
+    setup = check_scene(scene)
+    soft = setup.soft
     sim = prepare_scene_bed(scene, seed)
     with tempfile.TemporaryDirectory(prefix="tapsuite-liggghts-") as d:
         data = export_bed(sim, Path(d) / f"A{amplitude!r}-r{replica}.data")
-        s = run_liggghts_taps(data, float(amplitude), params=setup.params, restitution=setup.restitution,
-                              taps=setup.taps, interval=setup.interval, layer_height=setup.layer_height,
-                              gravity=setup.gravity, timeout=unit_timeout(), snapshot_every=snapshot_every)
+        s = run_liggghts_taps(data, float(amplitude), params=soft.params, restitution=soft.restitution,
+                              taps=soft.taps, interval=soft.interval, layer_height=soft.layer_height,
+                              gravity=soft.gravity, timeout=unit_timeout(setup), snapshot_every=snapshot_every,
+                              poisson=setup.poisson_ratio)
     return {
         "frames": s.frames,
         "volumes": s.volumes, "bulk_volumes": s.bulk_volumes,
@@ -98,12 +94,13 @@ def _extra_fields(scene) -> tuple[str, ...]:
 
 def _metadata(scene) -> dict:
     setup = liggghts_setup(scene)
-    return soft_sphere_metadata(scene, "liggghts", youngs_modulus=youngs_modulus(setup.params),
-                                poisson_ratio=POISSON_RATIO, timeout_seconds=unit_timeout(),
-                                scene_table="[lammps]")
+    return soft_sphere_metadata(scene, "liggghts", setup=setup.soft,
+                                youngs_modulus=youngs_modulus(setup.params, setup.poisson_ratio),
+                                poisson_ratio=setup.poisson_ratio, timeout_seconds=unit_timeout(setup),
+                                scene_table=f"[{setup.table}]")
 
 
 #: The LIGGGHTS engine (the soft-sphere leg through the ``liggghts`` binary).
 LIGGGHTS = Engine(name="liggghts", version=liggghts_version, run_unit=run_liggghts_unit,
                   extra_fields=_extra_fields, fatal=(LiggghtsOverlapError, LiggghtsMissing, LammpsSceneError),
-                  check=liggghts_setup, metadata=_metadata, counts="timesteps")
+                  check=check_scene, metadata=_metadata, counts="timesteps")

@@ -39,13 +39,11 @@ from .lammps_data import read_data_file
 from .lammps_engine import LammpsTapSeries, inputs_dir
 from .lammps_runtime import LammpsError
 from .lammps_scene import LammpsParams
+from .liggghts_scene import POISSON_RATIO
 
 __all__ = ["LiggghtsError", "LiggghtsMissing", "LiggghtsOverlapError", "POISSON_RATIO", "find_liggghts",
            "liggghts_version", "youngs_modulus", "run_liggghts_taps", "INSTALL_HINT"]
 
-#: Poisson's ratio of the spheres and the wall. With no friction it enters only through
-#: Y* = E / (2 (1 - nu^2)), which youngs_modulus compensates, so its value is immaterial.
-POISSON_RATIO = 0.3
 INSTALL_HINT = ("install it with `apt-get update && apt-get install -y liggghts` (Debian/Ubuntu, as root; "
                 "setup.sh does this when it can), or put a `liggghts` binary on PATH")
 _ERROR = re.compile(r"^ERROR.*$", re.MULTILINE)
@@ -118,14 +116,16 @@ def configuration_overlap(x: np.ndarray, box: tuple[float, float]) -> float:
 def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params: LammpsParams,
                       restitution: float, taps: int, interval: float, layer_height: float = 1.0,
                       gravity: float = 1.0, timeout: float | None = 3600.0,
-                      workdir: str | os.PathLike | None = None, snapshot_every: int = 0) -> LammpsTapSeries:
+                      workdir: str | os.PathLike | None = None, snapshot_every: int = 0,
+                      poisson: float = POISSON_RATIO) -> LammpsTapSeries:
     """Run ``taps`` taps of ``amplitude`` on the bed of ``data_file`` in LIGGGHTS (module doc).
 
     Returns the LAMMPS leg's series type with ``meta["engine"] = "liggghts"``. ``workdir``
     (default: a temporary folder, removed afterwards) receives the input's output files and
     LIGGGHTS' log; a run longer than ``timeout`` seconds is killed and reported.
     ``snapshot_every`` = K > 0 keeps frames ``(tap, positions, velocities, box)`` at taps 0, K,
-    2K, ... and the last in ``series.frames``, as the LAMMPS leg does.
+    2K, ... and the last in ``series.frames``, as the LAMMPS leg does. ``poisson``: Poisson's
+    ratio of spheres and wall (``[liggghts] poisson_ratio``; the Young's modulus compensates it).
     """
     if isinstance(taps, bool) or not isinstance(taps, int) or taps < 0:
         raise ValueError(f"taps must be an integer >= 0, not {taps!r}")
@@ -135,6 +135,8 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
         raise ValueError(f"restitution must lie in (0, 1], not {restitution!r}")
     if not gravity > 0:
         raise ValueError(f"the LIGGGHTS leg needs gravity > 0, not {gravity!r}")
+    if not 0.0 <= poisson < 0.5:
+        raise ValueError(f"Poisson's ratio must lie in [0, 0.5), not {poisson!r}")
     data_file = Path(data_file).resolve()
     if not data_file.is_file():
         raise FileNotFoundError(f"LIGGGHTS data file {data_file} does not exist")
@@ -157,8 +159,8 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
     for p in [out / "taps.txt", *out.glob("tap_*.dump")]:
         p.unlink(missing_ok=True)
     variables = {
-        "data_file": data_file, "out_dir": out.resolve(), "youngs_modulus": repr(youngs_modulus(params)),
-        "poisson": repr(POISSON_RATIO), "restitution": repr(float(restitution)), "gravity": repr(float(gravity)),
+        "data_file": data_file, "out_dir": out.resolve(), "youngs_modulus": repr(youngs_modulus(params, poisson)),
+        "poisson": repr(float(poisson)), "restitution": repr(float(restitution)), "gravity": repr(float(gravity)),
         "dt": repr(dt), "skin": repr(params.neighbor_skin),
         "layer_height": repr(float(np.nextafter(float(layer_height), -np.inf))),  # z < h, as the engine
         "tap_velocity": repr(tap_velocity(amplitude, gravity)), "taps": str(taps),
@@ -193,15 +195,16 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
     series.meta.update({
         "engine": "liggghts", "engine_version": liggghts_version(), "amplitude": float(amplitude),
         "interval": float(interval), "interval_steps": interval_steps, "restitution": float(restitution),
-        "gravity": float(gravity), "layer_height": float(layer_height), "youngs_modulus": youngs_modulus(params),
-        "poisson_ratio": POISSON_RATIO, **params.to_dict()})
+        "gravity": float(gravity), "layer_height": float(layer_height), "youngs_modulus": youngs_modulus(params, poisson),
+        "poisson_ratio": float(poisson), **params.to_dict()})
     worst = float(np.nanmax(series.max_overlap[1:])) if taps else -math.inf
     if worst > params.max_overlap_fraction:
         i = int(np.nanargmax(series.max_overlap[1:])) + 1
         raise LiggghtsOverlapError(
             f"LIGGGHTS: an overlap of {worst:.4g} diameters during tap {i} exceeds "
-            f"[lammps].max_overlap_fraction = {params.max_overlap_fraction:g} ({params.source}). Stiffen the "
-            f"contact: lower [lammps].contact_time (now {params.contact_time:.4g}); or lower the tap amplitude; "
+            f"[{params.table}].max_overlap_fraction = {params.max_overlap_fraction:g} ({params.source}). Stiffen "
+            f"the contact: lower [{params.table}].contact_time (now {params.contact_time:.4g}); or lower the tap "
+            "amplitude; "
             "or, if such overlaps are acceptable, raise max_overlap_fraction")
     return series
 
