@@ -35,11 +35,17 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from edmd import budget
+from analysis.store import ResultsStore, StoreError, open_results
+from edmd import __version__, budget
 from edmd.engines import PER_TAP, Engine
+from edmd.executors import SerialExecutor
 from edmd.interrupts import sigint_flag
+from edmd.protocol import prepare_bed, run_taps
 from edmd.scene import Scene, SceneError, replica_seed
+from edmd.settling import FixedInterval
+from edmd.snapshots import snapshot_dir_for, write_frames
 
 __all__ = [
     "EDMD",
@@ -130,11 +136,7 @@ class RunSummary:
 
 # =========================================================================== the work unit
 def engine_version() -> str:
-    try:
-        from edmd import __version__
-        return str(__version__)
-    except ImportError:  # pragma: no cover
-        return "unknown"
+    return str(__version__)
 
 
 def prepare_scene_bed(scene: Scene, seed: int, **overrides):
@@ -143,8 +145,6 @@ def prepare_scene_bed(scene: Scene, seed: int, **overrides):
     An engine ValueError (e.g. a ``phi_initial`` that insertion cannot reach) is
     re-raised as :class:`SceneError` naming the scene file.
     """
-    from edmd.protocol import prepare_bed
-
     sy, pr = scene.system, scene.preparation
     kwargs = dict(
         restitution=scene.make_restitution(),
@@ -180,8 +180,6 @@ def run_unit(scene_text: str, amplitude: float, replica: int, seed: int,
     > 0, ``frames``: a list of ``(tap, positions, velocities, box)`` at taps
     0, K, 2K, ... and the last tap. ``source`` names the scene file in errors.
     """
-    from edmd.protocol import run_taps
-
     t0 = time.perf_counter()
     scene = Scene.loads(scene_text, source=source)
     sim = prepare_scene_bed(scene, seed)
@@ -230,8 +228,6 @@ def preflight(scene: Scene) -> dict:
     ``box`` (3,), which :meth:`Simulation.from_state` needs: shapes do not
     depend on the skipped stages.
     """
-    from edmd.settling import FixedInterval
-
     rule = scene.make_settling()
     sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, 0),
                             equilibration_collisions_per_particle=0, settle_time=0.0, settling=FixedInterval())
@@ -278,8 +274,6 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
     ``"trajectory"`` preallocates only the trajectories (a 1x1 placeholder ensemble), for a
     trajectory-only file.
     """
-    from analysis.store import ResultsStore
-
     output = Path(output)
     text = scene.to_toml()
     if resume and force:
@@ -335,8 +329,6 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
 def _replace_trajectory(output: Path, amplitude: float, text: str, engine: Engine):
     """A trajectory ``--force``: a writer replacing only that trajectory of ``output``, or
     None when ``output`` is a trajectory-only file of another scene (replaced whole)."""
-    from analysis.store import ResultsStore, StoreError, open_results
-
     try:
         old = open_results(output)
     except StoreError:  # not a readable results file: there is no ensemble to keep
@@ -362,8 +354,6 @@ def close_store(store, complete: bool) -> None:
 def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str, ...], log: Callable) -> None:
     """The one resume check: the file holds ``engine``'s run of this scene, with the per-tap
     fields ``engine`` writes for it (a newer engine version is only a warning)."""
-    from analysis.store import StoreError, open_results
-
     stored = open_results(output)
     if stored.engine != engine.name:
         raise StoreError(f"cannot resume {output}: it holds a {stored.engine} run, not {engine.name}; "
@@ -389,8 +379,6 @@ def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str,
 def check_snapshot_dir(scene: Scene, output: str | os.PathLike) -> None:
     """Before the store is created: a scene with snapshots needs ``OUT.snapshots`` to be a
     folder (or absent); a file of that name is bad input, and no empty OUT.h5 is left."""
-    from edmd.snapshots import snapshot_dir_for
-
     d = snapshot_dir_for(output)
     if scene.snapshots is not None and (d.exists() or d.is_symlink()) and not d.is_dir():
         raise OutputExistsError(
@@ -400,8 +388,6 @@ def check_snapshot_dir(scene: Scene, output: str | os.PathLike) -> None:
 
 # =========================================================================== the runner
 def _progress_bar(total: int, initial: int, quiet: bool, desc: str, unit: str):
-    from tqdm.auto import tqdm
-
     disable = quiet or not sys.stderr.isatty()
     return tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=disable,
                 dynamic_ncols=True, smoothing=0.05)
@@ -440,9 +426,6 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = ED
     ``fatal`` errors (and :class:`SceneError`) at once, and :class:`UnitsFailed` at the end
     when other unit errors occurred (every other unit was run and written).
     """
-    from edmd.executors import SerialExecutor
-    from edmd.snapshots import snapshot_dir_for, write_frames
-
     if engine.check is not None:
         engine.check(scene)  # the engine's own scene table, before any file or work
     own = executor is None
@@ -530,7 +513,6 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = ED
             except Exception as exc:
                 bar.close()
                 executor.close(cancel=True)
-                from analysis.store import StoreError
                 if isinstance(exc, stops + (EnsembleError, StoreError)):
                     raise
                 raise EnsembleError(f"a work unit failed ({type(exc).__name__}: {exc}); "

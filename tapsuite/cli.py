@@ -37,9 +37,16 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from tapsuite import __version__
+from tapsuite.engines import ENGINES, get_engine
 from tapsuite.folders import INPUT_ERRNOS as _INPUT_ERRNOS
 from tapsuite.folders import OutputLocationError, StagedFolder
 from tapsuite.folders import os_error_message as _os_error_message
+
+# The layers below are imported by the command that runs them, inside its function (by
+# design: tests/test_layers.py, LAZY_BY_DESIGN): `tapsuite --help`, `--version` and a bad
+# argument then load none of numpy, h5py, scipy, matplotlib or LAMMPS, and start in ~0.1 s
+# instead of ~1.5 s; each command pays only for what it uses.
 
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -125,8 +132,6 @@ def _pairs(text: str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from tapsuite import __version__
-
     p = argparse.ArgumentParser(prog="tapsuite", description="Statistics of tapped granular packings "
                                 "(Paillusson & Frenkel, 'Probing ergodicity in granular matter').")
     p.add_argument("--version", action="version", version=f"tapsuite {__version__}")
@@ -139,8 +144,6 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     def common(q, *, ensemble_overrides=True):
-        from tapsuite.engines import ENGINES
-
         q.add_argument("engine", choices=tuple(ENGINES), help="simulation engine")
         q.add_argument("scene", help="scene file (TOML)")
         q.add_argument("-o", "--output", required=True, help="results file (HDF5)")
@@ -323,7 +326,6 @@ def _announce_estimate(scene, args, log, *, layout: str, engine: str) -> None:
 def _cmd_run(args, argv) -> int:
     from edmd.ensemble import run_ensemble
     from edmd.executors import make_executor
-    from tapsuite.engines import get_engine
 
     scene = _load_scene(args)
     _output_file(args.output)

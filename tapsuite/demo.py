@@ -21,14 +21,22 @@ import sys
 import time
 from pathlib import Path
 
+from analysis.render import format_value
+from analysis.report import write_report
+from analysis.scope import scope_lines
+from edmd.ensemble import UnitsFailed, run_ensemble
+from edmd.executors import make_executor
+from edmd.scene import Scene
+from edmd.snapshots import snapshot_dir_for
+from edmd.trajectory import run_trajectory
+from validation.demo import run_lammps_leg
+from validation.lammps_runtime import open_lammps  # the Python side only: LAMMPS loads when a leg opens it
+
 __all__ = ["run_demo", "find_scene", "verdict_lines", "comparison_lines"]
 
 
 def verdict_lines(summary: dict) -> list[str]:
     """The analysis summary's verdicts, one line each, with their errors and power."""
-    from analysis.render import format_value
-    from analysis.scope import scope_lines
-
     lines = []
     for a, c in summary.get("convergence", {}).items():
         i = c.get("I")
@@ -66,12 +74,6 @@ def find_scene(name: str = "demo.toml") -> Path:
 def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = None,
              scene_path: str | Path | None = None, force: bool = False, quiet: bool = False,
              lammps: bool = True) -> dict:
-    from edmd.ensemble import UnitsFailed, run_ensemble
-    from edmd.snapshots import snapshot_dir_for
-    from edmd.executors import make_executor
-    from edmd.scene import Scene
-    from edmd.trajectory import run_trajectory
-
     def log(msg: str) -> None:
         if not quiet:
             print(msg, file=sys.stderr, flush=True)
@@ -103,26 +105,18 @@ def run_demo(output_dir: str | Path = "demo_output", *, workers: int | None = No
     if scene.snapshots is not None:
         outputs["snapshots"] = str(snapshot_dir_for(results))
 
-    try:
-        from analysis.report import write_report
-    except ImportError:
-        log("tapsuite demo: analysis.report is not available yet; skipping the report")
-    else:
-        report_dir = out / "report"
-        log(f"tapsuite demo: writing the analysis report to {report_dir}/")
-        # the paper's K = 25 lags need more taps than a settled demo affords: half its taps
-        k = max(1, min(25, scene.tapping.taps // 2))
-        summary = write_report(results, report_dir, burn_in=scene.trajectory.burn_in if scene.trajectory else None,
-                               K=k, title=f"tapsuite demo: {scene.name or Path(scene.source).name} (K = {k})")
-        outputs["report"] = str(report_dir)
-        findings += verdict_lines(summary)
+    report_dir = out / "report"
+    log(f"tapsuite demo: writing the analysis report to {report_dir}/")
+    # the paper's K = 25 lags need more taps than a settled demo affords: half its taps
+    k = max(1, min(25, scene.tapping.taps // 2))
+    summary = write_report(results, report_dir, burn_in=scene.trajectory.burn_in if scene.trajectory else None,
+                           K=k, title=f"tapsuite demo: {scene.name or Path(scene.source).name} (K = {k})")
+    outputs["report"] = str(report_dir)
+    findings += verdict_lines(summary)
 
     lammps_error = None
     if lammps:
         try:
-            from validation.demo import run_lammps_leg
-            from validation.lammps_runtime import open_lammps
-
             open_lammps(required=()).close()  # raises if LAMMPS (or its MPI library) cannot be loaded
         except Exception as exc:  # noqa: BLE001 - an optional leg: say why it is skipped
             log(f"tapsuite demo: LAMMPS leg skipped: {type(exc).__name__}: {exc}")

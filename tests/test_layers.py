@@ -4,18 +4,24 @@ own modules at module top (a function-level import hides the graph; only optiona
 third-party ones may wait for the function that needs them)."""
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {"analysis": 0, "edmd": 1, "validation": 2, "tapsuite": 3}
-#: Modules whose function-level imports are not hoisted yet: the runner's files, changed on
-#: another branch at the same time (hoisting them here would collide with that work), and
-#: the CLI's and the demo's optional-engine imports (try/except ImportError in the command).
-#: The list may only shrink.
-NOT_YET_HOISTED = {"edmd.ensemble", "validation.liggghts_engine",
-                   "validation.compare", "tapsuite.cli", "tapsuite.demo"}
+#: Modules whose function-level imports of our own modules are there by design, and why.
+#: tapsuite.cli: each command imports the layers it runs inside its function, so that
+#: `tapsuite --help`, `--version` and a bad argument load none of numpy, h5py, scipy,
+#: matplotlib or LAMMPS (test_the_command_line_starts_without_the_heavy_modules): hoisted,
+#: they would make every start of the command cost ~1.5 s instead of ~0.1 s. Elsewhere only
+#: optional heavy third-party modules (lammps, distributed, matplotlib, MDAnalysis) wait for
+#: the function that needs them. The list may only shrink.
+LAZY_BY_DESIGN = {"tapsuite.cli"}
+#: What the command line's start must not load (third-party, or our compiled core).
+HEAVY = ("numpy", "h5py", "scipy", "matplotlib", "lammps", "distributed", "MDAnalysis", "edmd._core")
 
 
 def modules() -> dict[str, Path]:
@@ -104,5 +110,14 @@ def test_no_import_cycle():
 def test_own_modules_are_imported_at_module_top():
     _, g = graph()
     late = [f"{m}:{line} imports {t} inside a function" for m, edges in g.items()
-            for t, line, at_top in edges if not at_top and m not in NOT_YET_HOISTED]
+            for t, line, at_top in edges if not at_top and m not in LAZY_BY_DESIGN]
     assert not late, "function-level imports of our own modules:\n" + "\n".join(late)
+
+
+def test_the_command_line_starts_without_the_heavy_modules():
+    # why tapsuite.cli is in LAZY_BY_DESIGN: building the parser (what --help and a bad
+    # argument need) imports none of the heavy modules
+    code = ("import sys, tapsuite.cli as c; c._parser(); "
+            f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert out.stdout.strip() == "", f"tapsuite --help would import {out.stdout.strip()}"

@@ -53,6 +53,22 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from analysis.convergence import mean_se, replica_means
+from analysis.exact import spearman_exact
+from analysis.io import settling_counts, unsettled_warnings
+from analysis.ks import NO_POWER_EPS, POWER, eps_star, ks_distance, ks_has_power
+from analysis.render import (Cell, Section, Table, columns_table, figure, format_quantity, format_value,
+                             json_safe, kv_table, label, render, scene_view)
+from analysis.store import open_results
+from edmd.snapshots import snapshot_dir_for
+
+from .structure import structure as measure_structure
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
+
 __all__ = ["EngineComparison", "write_comparison", "write_comparisons", "comparison_view", "MeasureComparison", "SceneMismatch",
            "scene_differences", "NOT_PROTOCOL"]
 MEASURES = ("volume", "bulk_volume")
@@ -82,10 +98,6 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 
 
 def _parse_scene(text: str):
-    try:
-        import tomllib
-    except ImportError:  # Python 3.10
-        import tomli as tomllib
     try:
         return tomllib.loads(text)
     except Exception:  # noqa: BLE001 - any parse failure: the scene cannot be compared
@@ -177,8 +189,6 @@ class EngineComparison:
                  labels: tuple[str, str] | None = None, snapshots="auto", allow_different: bool = False):
         self.a_path, self.b_path = Path(a), Path(b)
         if snapshots == "auto":
-            from edmd.snapshots import snapshot_dir_for
-
             snapshots = tuple(snapshot_dir_for(p) for p in (self.a_path, self.b_path))
         self.snapshots = None if snapshots is None else tuple(Path(d) for d in snapshots)
         self.tail = tail
@@ -188,11 +198,6 @@ class EngineComparison:
         self.results: dict = {}
 
     def run(self) -> EngineComparison:
-        from analysis.convergence import mean_se, replica_means
-        from analysis.io import settling_counts, unsettled_warnings
-        from analysis.ks import POWER, eps_star, ks_distance, ks_has_power
-        from analysis.store import open_results
-
         ra, rb = open_results(self.a_path), open_results(self.b_path)
         for path, r in ((self.a_path, ra), (self.b_path, rb)):
             if r.taps < 1 or not any(r.completed(a).any() for a in r.amplitudes):
@@ -293,9 +298,6 @@ class EngineComparison:
         return self
 
     def _verdicts(self, rows, amps, labels, paired):
-        from analysis.exact import spearman_exact
-        from analysis.ks import NO_POWER_EPS
-
         verdicts, spearman = [], {}
         la, lb = labels
 
@@ -368,16 +370,14 @@ class EngineComparison:
         out: dict = {}
         if self.snapshots is None or not all(d.is_dir() for d in self.snapshots):
             return out
-        from .structure import structure
-
         da, db = self.snapshots
         for a in amps:
             pat = f"A{float(a)!r}_r*.dump"
             common = sorted({p.name for p in da.glob(pat)} & {p.name for p in db.glob(pat)})
             if not common:
                 continue
-            sa = structure([da / n for n in common], tap=tap)
-            sb = structure([db / n for n in common], tap=tap)
+            sa = measure_structure([da / n for n in common], tap=tap)
+            sb = measure_structure([db / n for n in common], tap=tap)
             k = min(len(sa.phi), len(sb.phi))
             out[a] = {
                 "replicas": len(common), "bin_width": float(sa.r[1] - sa.r[0]),
@@ -487,8 +487,6 @@ def _headings(la, lb):
 
 
 def _row_table(rows, keys, heads, caption, id) -> "Table":
-    from analysis.render import Cell, Table, format_quantity, format_value
-
     cols = ["A"] + [heads.get(k, k) for k in keys]
     body = []
     for r in rows:
@@ -520,9 +518,6 @@ def _row_table(rows, keys, heads, caption, id) -> "Table":
 def comparison_view(res: dict, figs: dict) -> dict:
     """Everything comparison.html / comparison.md show (``res``: the results with "figures";
     ``figs``: {name: PNG path})."""
-    from analysis.render import (Cell, Section, Table, columns_table, figure, format_value, kv_table,
-                                 label, scene_view)
-
     la, lb = res["a"]["label"], res["b"]["label"]
     heads = _headings(la, lb)
     shown = set(_MEANS) | set(_DISTRIBUTIONS) | set(_ERRORS.values()) | {"amplitude", "measure", "n_a", "n_b"}
@@ -633,8 +628,6 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from analysis.render import json_safe, render
-
     cmp = EngineComparison(a, b, tail=tail, alpha=alpha, snapshots=snapshots,
                            allow_different=allow_different).run()
     out = Path(outdir)
@@ -675,8 +668,6 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
     reference's (relative difference and its distance in combined standard errors). Returns
     ``{"reference", "comparisons": [...], "warnings": [...]}`` (the warnings of every pair).
     """
-    from analysis.render import format_value, json_safe
-
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
         raise ValueError(f"compare needs at least two results files, got {len(paths)}")

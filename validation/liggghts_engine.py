@@ -32,6 +32,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from edmd.simulation import tap_velocity
 
@@ -104,8 +105,6 @@ def _read_dump(path: Path, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def configuration_overlap(x: np.ndarray, box: tuple[float, float]) -> float:
     """Largest overlap (pair, with periodic x and y, or wall), diameters; negative: a gap."""
-    from scipy.spatial import cKDTree
-
     lx, ly = box
     pts = np.column_stack([np.mod(x[:, 0], lx), np.mod(x[:, 1], ly), x[:, 2]])
     tree = cKDTree(pts, boxsize=[lx, ly, 4.0 * (pts[:, 2].max() + 2.0)])
