@@ -180,10 +180,10 @@ def test_documented_edmd_commands_run_as_written(doc, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.needs_lammps
 @pytest.mark.parametrize("doc", DOCUMENTS)
 def test_every_documented_command_runs_as_written(doc, tmp_path):
     """The LAMMPS, cluster, partition, compare and sweep lines too (minutes)."""
-    pytest.importorskip("lammps")
     sf = tmp_path / "test-scheduler.json"
     with scheduler_file_cluster(sf, processes=True, n_workers=2) as cluster:
         ran, skipped = run_documented(doc, tmp_path, full=True, scheduler=cluster.scheduler_address,

@@ -71,8 +71,9 @@ def _missing(name: str) -> str | None:
     return None
 
 
-ENGINE_PARAMS = [pytest.param(n, marks=pytest.mark.skipif(_missing(n) is not None, reason=str(_missing(n))))
-                 for n in ENGINES]
+#: the markers of tests/conftest.py skip an engine that is not installed, saying how to install it
+_NEEDS = {"lammps": (pytest.mark.needs_lammps,), "liggghts": (pytest.mark.needs_lammps, pytest.mark.needs_liggghts)}
+ENGINE_PARAMS = [pytest.param(n, marks=_NEEDS.get(n, ())) for n in ENGINES]
 
 
 def quiet(*_):

@@ -20,32 +20,12 @@ from validation.lammps_engine import (LammpsReplica, OverlapGuardError, export_b
                                       run_lammps_taps)
 from validation.lammps_runtime import LammpsError, lmp_executable
 from validation.lammps_scene import lammps_setup, validate_lammps_table
+from tiny_scene import soft_scene
 
 pytestmark = pytest.mark.needs_lammps  # tests/conftest.py skips these without LAMMPS
 
-SCENE = """
-[system]
-n_particles = 40
-phi_initial = 0.2
-[restitution]
-law = "threshold"
-e = 0.8
-u_c = 0.05
-[preparation]
-settle_time = 20.0
-[settling]
-rule = "fixed"
-[tapping]
-amplitudes = [3.0]
-interval = 8.0
-taps = 3
-[ensemble]
-replicas = 2
-seed = 2024
-[lammps]
-contact_time = 1e-2
-restitution = 0.8
-"""
+# a deeper bed (40 spheres) and a longer interval than the ensemble tests' (tests/tiny_scene.py)
+SCENE = soft_scene(n_particles=40, amplitudes=[3.0], interval=8.0, taps=3, seed=2024, settle_time=20.0)
 
 
 @pytest.fixture(scope="module")

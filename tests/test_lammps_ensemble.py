@@ -10,36 +10,14 @@ from edmd.scene import Scene, replica_seed
 from validation.lammps_adapter import EXTRA_PER_TAP, LAMMPS
 from validation.lammps_partition import PartitionExecutor
 from validation.lammps_scene import TimestepGuardError
+from tiny_scene import soft_scene
 
 pytestmark = pytest.mark.needs_lammps  # tests/conftest.py skips these without LAMMPS
 
 def run_lammps_ensemble(scene, out, **kw):
     return run_ensemble(scene, out, engine=LAMMPS, quiet=True, **kw)
 
-SCENE = """
-[system]
-n_particles = 30
-phi_initial = 0.2
-[restitution]
-law = "threshold"
-e = 0.8
-u_c = 0.05
-[preparation]
-settle_time = 10.0
-[settling]
-rule = "fixed"
-[tapping]
-amplitudes = [2.0, 3.0]
-interval = 3.0
-taps = 2
-[ensemble]
-replicas = 2
-seed = 99
-[lammps]
-contact_time = 1e-2
-restitution = 0.8
-{extra}
-"""
+SCENE = soft_scene(lammps="{extra}")  # 30 spheres, A = 2, 3, 2 replicas x 2 taps (tests/tiny_scene.py)
 
 
 @pytest.fixture(scope="module")

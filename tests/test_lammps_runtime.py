@@ -1,4 +1,7 @@
-"""The LAMMPS runtime: MPICH loading, instances, errors as Python errors (acceptance 3)."""
+"""The LAMMPS runtime: MPICH loading, instances, errors as Python errors (acceptance 3).
+
+Without the lammps module (and its MPICH) these are skipped with the reason (needs_lammps,
+tests/conftest.py), except the test of what a missing module says."""
 
 import subprocess
 import sys
@@ -13,6 +16,7 @@ from validation.lammps_runtime import (REQUIRED_PACKAGES, LammpsError, LammpsPac
                                        load_mpi, open_lammps)
 
 
+@pytest.mark.needs_lammps
 def test_libmpi_is_found_inside_the_environment_not_via_ld_library_path():
     path = find_libmpi()
     assert path is not None and path.name == "libmpi.so.12"
@@ -22,6 +26,7 @@ def test_libmpi_is_found_inside_the_environment_not_via_ld_library_path():
     assert load_mpi() == path  # idempotent
 
 
+@pytest.mark.needs_lammps
 def test_instance_has_exceptions_and_granular():
     lmp = open_lammps()
     try:
@@ -32,6 +37,7 @@ def test_instance_has_exceptions_and_granular():
     assert lammps_version()
 
 
+@pytest.mark.needs_lammps
 def test_missing_package_error_names_the_package():
     # a real instance, asked for a package this wheel does not ship
     with pytest.raises(LammpsPackageError, match="GPU"):
@@ -42,6 +48,7 @@ def test_missing_package_error_names_the_package():
     check_packages(["granular"], ("GRANULAR",))  # case-insensitive, no error
 
 
+@pytest.mark.needs_lammps
 def test_bad_command_raises_with_the_lammps_message():
     lmp = open_lammps()
     try:
@@ -53,6 +60,7 @@ def test_bad_command_raises_with_the_lammps_message():
         lmp.close()
 
 
+@pytest.mark.needs_lammps
 def test_error_during_a_run_surfaces_and_does_not_hang(tmp_path):
     # In a child process with a timeout: an error inside `run` (here: lost atoms) must come
     # back as a Python exception carrying the LAMMPS message, never hang or kill the process.
@@ -77,6 +85,7 @@ def test_error_during_a_run_surfaces_and_does_not_hang(tmp_path):
     assert "RAISED" in out.stdout and "Lost atoms" in out.stdout
 
 
+@pytest.mark.needs_lammps
 def test_lmp_console_script_is_there():
     assert lmp_executable() is not None
 

@@ -22,7 +22,7 @@ import pytest
 from analysis.store import (ResultsStore, StoreBusy, StoreCorrupt, StoreError, open_results,
                             verify)
 from tapsuite.cli import main
-from tiny_scene import TINY_PHYSICS
+from tiny_scene import TINY_PHYSICS, soft_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -186,32 +186,12 @@ def test_trajectory_force_interrupted_keeps_the_old_file(good, tmp_path, monkeyp
     assert out.read_bytes() == before and leftovers(tmp_path) == []
 
 
-LAMMPS_SCENE = """
-[system]
-n_particles = 30
-phi_initial = 0.2
-[restitution]
-law = "threshold"
-e = 0.8
-u_c = 0.05
-[settling]
-rule = "fixed"
-[tapping]
-amplitudes = [2.0, 3.0]
-interval = 3.0
-taps = 2
-[ensemble]
-replicas = 2
-seed = 99
-[lammps]
-contact_time = 1e-2
-restitution = 0.8
-"""
+LAMMPS_SCENE = soft_scene()  # the LAMMPS ensemble tests' scene (tests/tiny_scene.py)
 
 
+@pytest.mark.needs_lammps
 @pytest.mark.parametrize("fault", ["unit fails", "interrupted"])
 def test_lammps_force_with_a_fault_leaves_the_old_file_bitwise_intact(tmp_path, monkeypatch, fault):
-    pytest.importorskip("lammps")
     import dataclasses
 
     from edmd.ensemble import Interrupted, UnitsFailed, run_ensemble

@@ -13,6 +13,7 @@ import pytest
 
 from analysis.store import ResultsStore
 from report_browser import layout, screenshot
+from tiny_scene import soft_scene
 from validation.compare import EngineComparison, SceneMismatch, write_comparison
 
 SCENE = (Path(__file__).parents[1] / "scenes" / "validation.toml").read_text()
@@ -265,39 +266,16 @@ def test_spearman_p_values_are_exact(tmp_path):
         assert v["status"] == "no power" and "smallest attainable p" in v["detail"]
 
 
+@pytest.mark.needs_lammps
 def test_edmd_against_lammps_on_paired_beds(tmp_path):
     # a real, tiny cross-check: both engines from the same prepared beds
     from edmd.ensemble import run_ensemble
     from edmd.scene import Scene
     from validation.lammps_adapter import LAMMPS
 
-    scene = Scene.loads("""
-[system]
-n_particles = 30
-phi_initial = 0.2
-[restitution]
-law = "threshold"
-e = 0.8
-u_c = 0.05
-[preparation]
-settle_time = 10.0
-[settling]
-rule = "fixed"
-[tapping]
-amplitudes = [1.0, 2.0, 3.0]
-interval = 4.0
-taps = 2
-[ensemble]
-replicas = 4
-seed = 11
-[snapshots]
-every = 1
-replicas = [0, 1]
-amplitudes = [1.0]
-[lammps]
-contact_time = 1e-2
-restitution = 0.8
-""", source="cross.toml")
+    scene = Scene.loads(soft_scene(amplitudes=[1.0, 2.0, 3.0], interval=4.0, replicas=4, seed=11,
+                                   tables="[snapshots]\nevery = 1\nreplicas = [0, 1]\namplitudes = [1.0]\n"),
+                        source="cross.toml")
     e_path, l_path = tmp_path / "edmd.h5", tmp_path / "lammps.h5"
     run_ensemble(scene, e_path, quiet=True, log=lambda *a: None)
     run_ensemble(scene, l_path, engine=LAMMPS, quiet=True, log=lambda *a: None)

@@ -43,6 +43,7 @@ def test_lammps_leg_scene_cut_and_e():
         lammps_leg_scene(s, amplitudes=[9.0])
 
 
+@pytest.mark.needs_lammps
 def test_lammps_leg_against_edmd(tmp_path):
     from edmd.ensemble import run_ensemble
     from edmd.scene import Scene

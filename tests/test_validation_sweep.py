@@ -6,30 +6,9 @@ import math
 import pytest
 
 from validation.sweep import SweepPoint, pareto_front, run_sweep
+from tiny_scene import soft_scene
 
-SCENE = """
-[system]
-n_particles = 20
-phi_initial = 0.2
-[restitution]
-law = "threshold"
-e = 0.8
-u_c = 0.05
-[preparation]
-settle_time = 5.0
-[settling]
-rule = "fixed"
-[tapping]
-amplitudes = [2.0, 3.0]
-interval = 3.0
-taps = 2
-[ensemble]
-replicas = 3
-seed = 5
-[lammps]
-contact_time = 1e-2
-restitution = 0.8
-"""
+SCENE = soft_scene(n_particles=20, replicas=3, seed=5, settle_time=5.0)  # tests/tiny_scene.py
 
 
 def test_pareto_front():
