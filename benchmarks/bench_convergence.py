@@ -12,17 +12,13 @@ a random subset of the same pairs, scaled to all pairs. Never a timed test.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import resource
-import sys
-import time
 import tracemalloc
 
-import numpy as np
+from _common import add_json_argument, dump, header, ratio, timed, write_json
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
 
 from analysis.convergence import Convergence  # noqa: E402
 
@@ -46,23 +42,23 @@ def main(argv=None) -> dict:
     ap.add_argument("--K", type=int, default=25)
     ap.add_argument("--baseline-pairs", type=int, default=40)
     ap.add_argument("--no-memory-run", action="store_true", help="skip the tracemalloc run")
+    add_json_argument(ap, "convergence")
     a = ap.parse_args(argv)
+    out = header("convergence_matrix")  # the load average at the start
 
     v = synthetic(a.taps, a.replicas)
-    t0 = time.perf_counter()
-    res = Convergence(v, K=a.K).run().results
-    elapsed = time.perf_counter() - t0
+    with timed() as t:
+        res = Convergence(v, K=a.K).run().results
+    elapsed = t.wall
     n_pairs = int(np.isfinite(res.D).sum())
 
     # baseline: scipy.stats.ks_2samp on a random subset of the same pairs, scaled
-    from scipy import stats
-
     rng = np.random.default_rng(0)
     ii = rng.integers(0, a.taps - a.K, a.baseline_pairs)
     kk = rng.integers(1, a.K + 1, a.baseline_pairs)
-    tb = time.perf_counter()
-    ref = np.array([stats.ks_2samp(v[:, i], v[:, i + k]).statistic for i, k in zip(ii, kk)])
-    base_per_pair = (time.perf_counter() - tb) / a.baseline_pairs
+    with timed() as tb:
+        ref = np.array([stats.ks_2samp(v[:, i], v[:, i + k]).statistic for i, k in zip(ii, kk)])
+    base_per_pair = tb.wall / a.baseline_pairs
     max_err = float(np.abs(ref - res.D[ii, kk - 1]).max())
 
     peak_traced = None
@@ -73,22 +69,23 @@ def main(argv=None) -> dict:
         tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: KiB
 
-    out = {
-        "benchmark": "convergence_matrix",
+    cpus = out["cpus"]
+    out.update({
         "taps": a.taps, "replicas": a.replicas, "K": a.K, "pairs": n_pairs,
         "seconds": round(elapsed, 3),
         "baseline": "scipy.stats.ks_2samp per pair, scaled from %d pairs" % a.baseline_pairs,
         "baseline_seconds_scaled": round(base_per_pair * n_pairs, 3),
-        "speedup_vs_baseline": round(base_per_pair * n_pairs / elapsed, 2),
+        "speedup_vs_baseline": round(ratio(base_per_pair * n_pairs, elapsed), 2),
         "max_abs_diff_vs_baseline": max_err,
         "peak_traced_bytes_analysis": peak_traced,
         "peak_traced_MiB_analysis": None if peak_traced is None else round(peak_traced / 2**20, 1),
         "input_MiB": round(v.nbytes / 2**20, 1),
         "peak_rss_MiB_process": round(rss / 2**20, 1),
         "I": res.I,
-        "python": platform.python_version(), "numpy": np.__version__, "cpu_count": os.cpu_count(),
-    }
-    print(json.dumps(out, indent=2))
+        "numpy": np.__version__, "cpu_count": cpus,
+    })
+    print(dump(out, indent=2))
+    write_json(out, a.json, indent=2)
     return out
 
 

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import time
 
-import numpy as np
+from _common import add_json_argument, header, ratio, timed, write_json
 
-from edmd import Restitution, Simulation
-from edmd.protocol import bulk_fluid, prepare_bed, run_taps
+import numpy as np  # noqa: E402
+
+from edmd import Restitution, Simulation  # noqa: E402
+from edmd.protocol import bulk_fluid, prepare_bed, run_taps  # noqa: E402
 
 ANCHOR = {0.2: 0.74e6, 0.45: 1.0e6}
 DEFAULT_LAW = Restitution("power", e0=0.5, u0=1.0, p=2.0)
@@ -38,9 +38,9 @@ def bulk_rate(n: int, phi: float, collisions: int, all_pairs: bool = False) -> d
     if all_pairs:
         sim = Simulation(fluid.positions, fluid.velocities, fluid.box, all_pairs=True, check_overlaps=False)
     before = dict(sim.event_counts)
-    t0 = time.process_time()
-    sim.advance_collisions(collisions)
-    cpu = time.process_time() - t0
+    with timed() as t:
+        sim.advance_collisions(collisions)
+    cpu = t.cpu
     after = sim.event_counts
     per = {k: (after[k] - before[k]) / collisions for k in ("cell", "stale")}
     mode = "all-pairs" if all_pairs else f"lists skin {sim.neighbour_skin}" if sim.neighbour_skin else "cells"
@@ -50,12 +50,12 @@ def bulk_rate(n: int, phi: float, collisions: int, all_pairs: bool = False) -> d
 
 
 def bed_cost(n: int, taps: int, interval: float = 15.0) -> dict:
-    t0 = time.process_time()
-    sim = prepare_bed(n, 0.2, restitution=DEFAULT_LAW, seed=7, settle_time=interval)
-    prep = time.process_time() - t0
-    t0 = time.process_time()
-    s = run_taps(sim, 6.0, taps=taps, interval=interval)
-    cpu = time.process_time() - t0
+    with timed() as t:
+        sim = prepare_bed(n, 0.2, restitution=DEFAULT_LAW, seed=7, settle_time=interval)
+    prep = t.cpu
+    with timed() as t:
+        s = run_taps(sim, 6.0, taps=taps, interval=interval)
+    cpu = t.cpu
     ev = float(s.events[1:].mean())
     return {"n": n, "amplitude": 6.0, "interval": interval, "taps": taps, "law": DEFAULT_LAW.to_mapping(),
             "prep_cpu_s": prep, "cpu_s_per_tap": cpu / taps, "events_per_tap": ev,
@@ -72,9 +72,9 @@ def bed_cost_fixed_depth(k: int, taps: int, interval: float = 15.0) -> dict:
     vel = np.tile(base.velocities, (k * k, 1))
     sim = Simulation(pos, vel, (k * lx, k * ly, None), wall=True, gravity=1.0, restitution=DEFAULT_LAW,
                      check_overlaps=False)
-    t0 = time.process_time()
-    s = run_taps(sim, 6.0, taps=taps, interval=interval)
-    cpu = time.process_time() - t0
+    with timed() as t:
+        s = run_taps(sim, 6.0, taps=taps, interval=interval)
+    cpu = t.cpu
     ev = float(s.events[1:].mean())
     return {"n": sim.n, "tiles": k * k, "cpu_s_per_tap": cpu / taps, "events_per_tap": ev,
             "events_per_sphere_per_tap": ev / sim.n, "events_per_s": ev * taps / cpu}
@@ -83,10 +83,9 @@ def bed_cost_fixed_depth(k: int, taps: int, interval: float = 15.0) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="small sizes only (a smoke run)")
-    ap.add_argument("--json", default=None)
+    add_json_argument(ap, "engine")
     args = ap.parse_args()
-    out = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-           "bulk": [], "bed": []}
+    out = header("engine", bulk=[], bed=[])
     sizes = [1000] if args.quick else [1000, 8000]
     for phi in (0.2, 0.45):
         base = bulk_rate(1000, phi, 5_000 if args.quick else 20_000, all_pairs=True)
@@ -94,8 +93,8 @@ def main() -> None:
         out["bulk"].append(base)
         for n in sizes:
             r = bulk_rate(n, phi, (100_000 if args.quick else 500_000) * n // 1000)
-            r["ratio_vs_all_pairs_baseline"] = r["collisions_per_s"] / base["collisions_per_s"]
-            r["ratio_vs_anchor"] = r["collisions_per_s"] / ANCHOR[phi]
+            r["ratio_vs_all_pairs_baseline"] = ratio(r["collisions_per_s"], base["collisions_per_s"])
+            r["ratio_vs_anchor"] = ratio(r["collisions_per_s"], ANCHOR[phi])
             print(json.dumps(r), flush=True)
             out["bulk"].append(r)
     bed_sizes = [250, 1000] if args.quick else [250, 1000, 4000, 16000]
@@ -118,9 +117,7 @@ def main() -> None:
     out["bed_fixed_depth_scaling_exponent"] = float(np.polyfit(np.log(ns), np.log(cost), 1)[0])
     print(json.dumps({k: out[k] for k in ("bed_scaling_exponent", "bed_events_scaling_exponent",
                                           "bed_fixed_depth_scaling_exponent")}))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+    write_json(out, args.json)
 
 
 if __name__ == "__main__":

@@ -21,39 +21,33 @@ sampled here. A timing, never a test; numbers go to docs/performance-ensemble.md
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import ROOT, add_json_argument, header, ratio, timed, write_json
 
+from edmd import Simulation  # noqa: E402
 from edmd.ensemble import prepare_scene_bed, run_ensemble, _tap_kwargs  # noqa: E402
 from edmd.executors import PoolExecutor  # noqa: E402
+from edmd.protocol import run_taps  # noqa: E402
 from edmd.scene import Scene, replica_seed  # noqa: E402
 
 
 def unit_cost(scene: Scene, amplitudes, replicas: int, taps: int) -> dict:
     """Preparation seconds and seconds per tap, measured in this process."""
-    from edmd import Simulation
-    from edmd.protocol import run_taps
-
     prep, tap, events = [], [], []
     for r in range(replicas):
-        t0 = time.perf_counter()
-        bed = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, r))
-        prep.append(time.perf_counter() - t0)
+        with timed() as t:
+            bed = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, r))
+        prep.append(t.wall)
         for a in amplitudes:  # the same bed for every amplitude, as in a run (cloned, bitwise)
             sim = Simulation.from_state(bed.state(), box=bed.box, wall=True, gravity=scene.system.gravity,
                                         restitution=scene.make_restitution(), sleep=scene.make_settling().sleep)
-            t0 = time.perf_counter()
-            s = run_taps(sim, a, taps=taps, **_tap_kwargs(scene))
-            tap.append((time.perf_counter() - t0) / taps)
+            with timed() as t:
+                s = run_taps(sim, a, taps=taps, **_tap_kwargs(scene))
+            tap.append(t.wall / taps)
             events.append(float(s.events[1:].mean()))
     return {"prep_seconds": statistics.mean(prep), "seconds_per_tap": statistics.mean(tap),
             "events_per_tap": statistics.mean(events), "events_per_second": statistics.mean(events) / statistics.mean(tap),
@@ -64,9 +58,9 @@ def throughput(scene: Scene, workers: int) -> dict:
     with tempfile.TemporaryDirectory() as d, PoolExecutor(workers) as ex:
         # warm the pool (spawn + imports) outside the timing
         list(ex.imap_unordered(_noop, [(i, ()) for i in range(workers)]))
-        t0 = time.perf_counter()
-        s = run_ensemble(scene, Path(d) / "b.h5", executor=ex, quiet=True, log=lambda m: None)
-        wall = time.perf_counter() - t0
+        with timed() as t:
+            s = run_ensemble(scene, Path(d) / "b.h5", executor=ex, quiet=True, log=lambda m: None)
+        wall = t.wall
     taps = s.taps
     return {"workers": workers, "units": s.units_run, "taps": taps, "wall_seconds": wall,
             "taps_per_second": taps / wall, "taps_per_second_per_worker": taps / wall / workers,
@@ -92,7 +86,7 @@ def bench(name: str, scene: Scene, *, replicas: int, taps: int, cost_replicas: i
                   f"({r['events_per_second']:.3g} events/s, {r['wall_seconds']:.1f} s)", flush=True)
         out["runs"] = runs
         if len(runs) == 2:
-            out["parallel_efficiency"] = runs[1]["taps_per_second"] / (2 * runs[0]["taps_per_second"])
+            out["parallel_efficiency"] = ratio(runs[1]["taps_per_second"], 2 * runs[0]["taps_per_second"])
             print(f"  parallel efficiency (2 vs 1): {out['parallel_efficiency']:.2f}", flush=True)
     amps = scene.tapping.amplitudes
     cost = unit_cost(scene, (amps[0], amps[-1]) if len(amps) > 1 else amps, cost_replicas, cost_taps)
@@ -113,7 +107,7 @@ def project(scene: Scene, cost: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_json_argument(ap, "ensemble")
     ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     ap.add_argument("--paper-workers", default="", help="also time N = 1000 pool runs, e.g. 1,2 (slow)")
     ap.add_argument("--only", default="", help="comma-separated parts: demo, paper")
@@ -121,8 +115,7 @@ def main(argv=None) -> int:
     demo = Scene.load(ROOT / "scenes" / "demo.toml")
     paper = Scene.load(ROOT / "scenes" / "paper.toml")
     q = args.quick
-    out = {"machine": {"python": platform.python_version(), "platform": platform.platform(),
-                       "cpus": os.cpu_count()}, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    out = header("ensemble")
     parts = set(args.only.split(",")) if args.only else {"demo", "paper"}
     if "demo" in parts:
         out["demo"] = bench("demo", demo, replicas=4 if q else 12, taps=10 if q else 20, cost_replicas=2,
@@ -141,9 +134,7 @@ def main(argv=None) -> int:
         print(f"[projection from {key}] scenes/paper.toml: {proj['units']} units x {proj['unit_seconds']:.3g} s = "
               f"{proj['ensemble_core_hours']:.3g} core-h ensemble + {proj['trajectory_core_hours']:.3g} core-h "
               f"trajectories = {proj['total_core_hours']:.3g} core-hours", flush=True)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    write_json(out, args.json, indent=2)
     return 0
 
 

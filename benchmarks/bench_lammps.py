@@ -20,17 +20,13 @@ contact time that matches the EDMD volumes).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
+from _common import add_json_argument, dump, header, ratio, timed, write_json
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np  # noqa: E402
 
 from edmd import Restitution  # noqa: E402
 from edmd.protocol import prepare_bed, run_taps  # noqa: E402
@@ -43,14 +39,14 @@ def bench(n: int, contact_times, *, amplitude: float, interval: float, window: i
           edmd_taps: int, fraction: float, seed: int, restitution: dict, e_lammps: float,
           workdir: Path) -> list[dict]:
     law = Restitution(**restitution)
-    t0 = time.perf_counter()
-    sim = prepare_bed(n, 0.2, restitution=law, seed=seed, settle_time=interval)
-    prep_s = time.perf_counter() - t0
+    with timed() as t:
+        sim = prepare_bed(n, 0.2, restitution=law, seed=seed, settle_time=interval)
+    prep_s = t.wall
     data = export_bed(sim, workdir / f"bed-{n}.data")
     # the baseline: EDMD, full intervals
-    t0 = time.perf_counter()
-    series = run_taps(sim, amplitude, taps=edmd_taps, interval=interval)
-    edmd_s = (time.perf_counter() - t0) / edmd_taps
+    with timed() as t:
+        series = run_taps(sim, amplitude, taps=edmd_taps, interval=interval)
+    edmd_s = t.wall / edmd_taps
     edmd_events = float(np.mean(series.events[1:]))
     rows = []
     for t_c in contact_times:
@@ -59,9 +55,9 @@ def bench(n: int, contact_times, *, amplitude: float, interval: float, window: i
         with LammpsReplica(p, restitution=e_lammps).load(data) as rep:
             steps_per_tap = rep.interval_steps(interval)
             w = min(window, steps_per_tap)
-            t0 = time.perf_counter()
-            r = rep.tap(amplitude, w * p.timestep)
-            wall = time.perf_counter() - t0
+            with timed() as t:
+                r = rep.tap(amplitude, w * p.timestep)
+            wall = t.wall
         s_per_tap = wall * steps_per_tap / r.steps
         rows.append({
             "n_particles": n, "contact_time": t_c, "timestep": p.timestep,
@@ -69,7 +65,7 @@ def bench(n: int, contact_times, *, amplitude: float, interval: float, window: i
             "lammps_atom_steps_per_second": n * r.steps / wall,
             "lammps_seconds_per_tap": s_per_tap, "lammps_max_overlap_window": r.max_overlap,
             "edmd_seconds_per_tap": edmd_s, "edmd_events_per_tap": edmd_events,
-            "edmd_preparation_seconds": prep_s, "ratio": s_per_tap / edmd_s,
+            "edmd_preparation_seconds": prep_s, "ratio": ratio(s_per_tap, edmd_s),
         })
         print(f"# N={n} t_c={t_c:g}: LAMMPS {s_per_tap:.3g} s/tap "
               f"({rows[-1]['lammps_atom_steps_per_second']:.3g} atom-steps/s), "
@@ -88,8 +84,10 @@ def main(argv=None) -> int:
     ap.add_argument("--window-steps", type=int, default=2000)
     ap.add_argument("--edmd-taps", type=int, default=2)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--json", type=Path, help="also write the JSON here")
+    add_json_argument(ap, "lammps")
     a = ap.parse_args(argv)
+    head = header("lammps_cost_per_tap", baseline="edmd run_taps on the same prepared bed, same process",
+                  lammps_version=lammps_version())  # the load average at the start
     if a.quick:
         a.n, a.contact_times, a.edmd_taps = [250], [1e-2], 1
     # EDMD needs a nonlinear law (a constant e freezes); LAMMPS uses its high-speed e
@@ -101,19 +99,14 @@ def main(argv=None) -> int:
                           window=a.window_steps, edmd_taps=a.edmd_taps,
                           fraction=a.timestep_fraction, seed=a.seed, restitution=restitution,
                           e_lammps=0.5, workdir=Path(d))
-    doc = {
-        "benchmark": "lammps_cost_per_tap",
-        "baseline": "edmd run_taps on the same prepared bed, same process",
-        "lammps_version": lammps_version(), "python": platform.python_version(),
-        "machine": platform.machine(), "cpus": os.cpu_count(),
+    doc = dict(head)
+    doc.update({
         "amplitude": a.amplitude, "interval": a.interval, "restitution_edmd": restitution,
         "restitution_lammps": 0.5, "timestep_fraction": a.timestep_fraction,
         "results": rows,
-    }
-    text = json.dumps(doc, indent=2)
-    print(text)
-    if a.json:
-        a.json.write_text(text + "\n")
+    })
+    print(dump(doc, indent=2))
+    write_json(doc, a.json, indent=2)
     return 0
 
 

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import time
 
-import numpy as np
+from _common import add_json_argument, header, ratio, timed, write_json
 
-from edmd import CollapseError, Restitution
-from edmd.protocol import prepare_bed, run_taps
+import numpy as np  # noqa: E402
+
+from edmd import CollapseError, Restitution  # noqa: E402
+from edmd.protocol import prepare_bed, run_taps  # noqa: E402
 
 LAWS = [
     ("power e0=0.5 u0=1 p=2 (default)", Restitution("power", e0=0.5, u0=1.0, p=2.0)),
@@ -36,18 +36,19 @@ def main() -> None:
     ap.add_argument("--interval", type=float, default=15.0)
     ap.add_argument("--amplitude", type=float, default=6.0)
     ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--json", default=None)
+    add_json_argument(ap, "laws")
     args = ap.parse_args()
+    head = header("laws")  # the load average at the start
     records = []
     for name, law in LAWS:
         ev, cpu, vol, bulk, ke, err = [], 0.0, [], [], [], None
         for seed in range(args.seeds):
             try:
-                t0 = time.process_time()
-                sim = prepare_bed(args.n, 0.2, restitution=law, seed=seed, settle_time=args.interval,
-                                  event_cap=50_000_000)
-                s = run_taps(sim, args.amplitude, taps=args.taps, interval=args.interval)
-                cpu += time.process_time() - t0
+                with timed() as t:
+                    sim = prepare_bed(args.n, 0.2, restitution=law, seed=seed, settle_time=args.interval,
+                                      event_cap=50_000_000)
+                    s = run_taps(sim, args.amplitude, taps=args.taps, interval=args.interval)
+                cpu += t.cpu
             except CollapseError as exc:
                 err = str(exc).split(":")[0]
                 break
@@ -67,12 +68,8 @@ def main() -> None:
     base = records[0]
     for r in records:
         if r["error"] is None:
-            r["cost_ratio_vs_default"] = r["events_per_tap"] / base["events_per_tap"]
-    out = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-           "records": records}
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+            r["cost_ratio_vs_default"] = ratio(r["events_per_tap"], base["events_per_tap"])
+    write_json({**head, "records": records}, args.json)
     print("| law | events/tap | CPU s/tap | cost vs default | <phi> (max z) | <phi> (2<z>) | KE/sphere |")
     print("|---|---|---|---|---|---|---|")
     for r in records:

@@ -22,14 +22,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import sys
-import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import add_json_argument, dump, header, ratio, timed, write_json
 
 from edmd import Restitution, Simulation, SleepRule  # noqa: E402
 from edmd.protocol import prepare_bed, run_taps  # noqa: E402
@@ -41,9 +37,9 @@ CAP = 150.0
 
 def one(tapped: dict, box, rule, cap: float) -> dict:
     sim = Simulation.from_state(tapped, box=box, wall=True, gravity=1.0, restitution=LAW, sleep=rule.sleep)
-    c0 = time.process_time()
-    seen = rule.settle(sim, cap)
-    return {"cpu": time.process_time() - c0, "events": seen.events, "time": seen.elapsed,
+    with timed() as t:
+        seen = rule.settle(sim, cap)
+    return {"cpu": t.cpu, "events": seen.events, "time": seen.elapsed,
             "settled": seen.settled, "volume": sim.volume, "bulk_volume": sim.bulk_volume}
 
 
@@ -69,30 +65,28 @@ def bench(n: int, amplitude: float, beds: int, plain_factor: float) -> dict:
         out[k] = {"cpu_seconds_per_tap": cpu, "events_per_tap": statistics.mean(r["events"] for r in rs),
                   "time_after_tap": statistics.mean(r["time"] for r in rs),
                   "settled": sum(bool(r["settled"]) for r in rs), "beds": len(rs),
-                  "ratio_to_fixed20": cpu / base,
+                  "ratio_to_fixed20": ratio(cpu, base),
                   "bulk_volume": statistics.mean(r["bulk_volume"] for r in rs)}
     return out
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--json", default=None, help="write the results here too")
+    add_json_argument(p, "settling")
     p.add_argument("--sizes", default="250,1000,4000")
     p.add_argument("--amplitudes", default="6,8")
     p.add_argument("--beds", type=int, default=2)
     p.add_argument("--plain-factor", type=float, default=2.0)
     a = p.parse_args(argv)
-    result = {"benchmark": "settling", "machine": platform.node(), "python": platform.python_version(),
-              "date": time.strftime("%Y-%m-%d"), "beds": a.beds, "plain_factor": a.plain_factor, "cases": {}}
+    result = header("settling", beds=a.beds, plain_factor=a.plain_factor, cases={})
+    result["date"] = result["time"][:10]
     for n in (int(x) for x in a.sizes.split(",")):
         for amp in (float(x) for x in a.amplitudes.split(",")):
             key = f"N{n}_A{amp:g}"
             result["cases"][key] = bench(n, amp, a.beds, a.plain_factor)
             print(json.dumps({key: result["cases"][key]}), flush=True)
-    text = json.dumps(result, indent=1)
-    if a.json:
-        Path(a.json).write_text(text)
-    print(text)
+    write_json(result, a.json)
+    print(dump(result))
     return 0
 
 
