@@ -64,7 +64,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--log-directory", default=None, help="folder for the worker jobs' SLURM logs")
     p.add_argument("--wait-workers", type=int, default=None, metavar="W",
                    help="write the scheduler file once W workers are up (default: all, jobs x processes; "
-                        "the driver sizes its window of units in flight on the workers it finds)")
+                        "the driver keeps two units in flight per worker connected, recounted after each unit, so "
+                        "later workers get units too)")
     p.add_argument("--dry-run", action="store_true",
                    help="print the job script of one worker job and exit: nothing is submitted or written")
     p.add_argument("--local", type=int, default=None, metavar="N",

@@ -161,7 +161,13 @@ class PoolExecutor(SerialExecutor):
 
 
 class DaskExecutor(SerialExecutor):
-    """Work units on a Dask distributed cluster: ``Client(address).submit`` + ``as_completed``."""
+    """Work units on a Dask distributed cluster: ``Client(address).submit`` + ``as_completed``.
+
+    The window (units in flight) is ``window`` if given, else two per worker thread
+    connected *now*: it is counted again after every completed unit, so workers that join
+    during the run (batch jobs still queued when the driver connected) get units at the next
+    completion, and workers that leave shrink it.
+    """
 
     def __init__(self, address: str, *, window: int | None = None, timeout: float = 30.0):
         try:
@@ -174,10 +180,23 @@ class DaskExecutor(SerialExecutor):
             raise RuntimeError(f"cannot connect to the Dask scheduler at {address}: {exc}") from exc
         nthreads = self._client.nthreads()
         self.workers = max(1, sum(nthreads.values()))
-        self.window = int(window or 2 * self.workers)
+        self._fixed_window = int(window) if window else None
+        self.window = self._fixed_window or 2 * self.workers
         self.address = address
         self.description = f"Dask scheduler {address}, {len(nthreads)} workers / {self.workers} threads"
         self._live: dict[str, Any] = {}
+
+    def refresh_window(self) -> int:
+        """The units to keep in flight now: the fixed ``window``, else two per worker thread
+        connected at this moment (one scheduler call; the last count if it does not answer)."""
+        if self._fixed_window is None:
+            try:
+                threads = sum(self._client.nthreads().values())
+            except Exception:  # noqa: BLE001 - as_completed reports a scheduler that is gone
+                threads = self.workers
+            self.workers = max(1, threads)
+            self.window = 2 * self.workers
+        return self.window
 
     def imap_unordered(self, fn, tasks):
         from distributed import as_completed
@@ -215,7 +234,9 @@ class DaskExecutor(SerialExecutor):
             else:
                 exc, result = None, fut.result()
             fut.release()
-            submit_one()
+            target = self.refresh_window()  # workers that joined since the last unit get work now
+            while len(keys) < target and submit_one() is not None:
+                pass
             yield key, result, exc
 
     def close(self, cancel: bool = False) -> None:
@@ -286,9 +307,10 @@ class SchedulerFileExecutor(DaskExecutor):
     the wait for the file, the connection and, when the scheduler has no worker yet, the wait
     for the first one.
 
-    As for :class:`DaskExecutor`, the window (units in flight) is sized once, on the workers
-    connected at this moment; ``cluster/slurm_cluster.py`` therefore writes the file only once
-    its workers are up.
+    As for :class:`DaskExecutor`, the window (units in flight) is two per worker thread
+    connected, counted again after every completed unit, so workers that join later (queued
+    jobs) get units too; ``cluster/slurm_cluster.py`` writes the file once its workers are up
+    all the same, so that the first units are spread over all of them.
     """
 
     def __init__(self, path, *, window: int | None = None, timeout: float = 30.0):
@@ -319,7 +341,8 @@ class SchedulerFileExecutor(DaskExecutor):
                                    "scheduler file once they are up (cluster/slurm_cluster.py does)") from None
             nthreads = self._client.nthreads()
         self.workers = max(1, sum(nthreads.values()))
-        self.window = int(window or 2 * self.workers)
+        self._fixed_window = int(window) if window else None
+        self.window = self._fixed_window or 2 * self.workers
         self.address = address
         self.scheduler_file = path
         self.description = (f"Dask scheduler {address} (from {path}), {len(nthreads)} workers / "

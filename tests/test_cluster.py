@@ -203,3 +203,38 @@ def test_scheduler_file_excludes_the_other_executors(tmp_path, scene, capsys):
             main(["run", "edmd", str(scene), "-o", str(tmp_path / "o.h5"), "--scheduler-file", "s.json", *other])
         assert e.value.code == 2
         assert "not allowed with argument" in capsys.readouterr().err
+
+
+# ------------------------------------------------ (c) the window of units in flight
+def _slow_unit(x):
+    import time
+
+    time.sleep(0.3)
+    return x
+
+
+def test_the_dask_window_grows_to_twice_the_workers_that_join_during_the_run():
+    # a driver that connects while worker jobs are still queued: one worker at connect time,
+    # a second one joins after the first unit came back; from the next completion on, two
+    # units per worker are in flight
+    distributed = pytest.importorskip("distributed")
+    from edmd.executors import DaskExecutor
+
+    with distributed.LocalCluster(n_workers=1, processes=False, threads_per_worker=1, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=":0") as cluster:
+        with DaskExecutor(cluster.scheduler_address) as ex:
+            assert ex.workers == 1 and ex.window == 2
+            got, in_flight = [], []
+            for key, result, exc in ex.imap_unordered(_slow_unit, [(k, (k,)) for k in range(12)]):
+                assert exc is None and result == key
+                got.append(key)
+                in_flight.append(len(ex._live))
+                if len(got) == 1:
+                    cluster.scale(2)
+                    ex._client.wait_for_workers(2, timeout=60)
+            assert sorted(got) == list(range(12))
+            assert in_flight[0] == 2          # the one worker's two units
+            assert max(in_flight) == 4        # two per worker once the second has joined
+            assert ex.workers == 2 and ex.window == 4
+        with DaskExecutor(cluster.scheduler_address, window=3) as fixed:  # a window given is kept
+            assert fixed.refresh_window() == 3 and fixed.window == 3
