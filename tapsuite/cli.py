@@ -660,6 +660,11 @@ def _cmd_scene(args, argv) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
+    try:  # first: edmd's import checks that analysis and validation are this installation's
+        import edmd  # noqa: F401 (edmd._layout: a user's own analysis/ in the working directory)
+    except ImportError as exc:
+        print(f"tapsuite: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     rc = _main(args, argv)
     from analysis.store import unclosed_files
 

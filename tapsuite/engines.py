@@ -20,6 +20,9 @@ def get_engine(name: str):
     if name not in ENGINES:
         raise ValueError(f"unknown engine {name!r}; engines: {', '.join(ENGINES)}")
     module, attr = ENGINES[name]
+    # edmd's import checks that analysis and validation are this installation's (a user's own
+    # validation/ would otherwise read as a missing engine); its ShadowedPackageError says so
+    importlib.import_module("edmd")
     try:
         return getattr(importlib.import_module(module), attr)
     except ImportError as exc:
