@@ -38,9 +38,16 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from tapsuite import __version__
+from tapsuite.engines import ENGINES, get_engine
 from tapsuite.folders import INPUT_ERRNOS as _INPUT_ERRNOS
 from tapsuite.folders import OutputLocationError, StagedFolder
 from tapsuite.folders import os_error_message as _os_error_message
+
+# The layers below are imported by the command that runs them, inside its function (by
+# design: tests/test_layers.py, LAZY_BY_DESIGN): `tapsuite --help`, `--version` and a bad
+# argument then load none of numpy, h5py, scipy, matplotlib or LAMMPS, and start in ~0.1 s
+# instead of ~1.5 s; each command pays only for what it uses.
 
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -126,8 +133,6 @@ def _pairs(text: str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from tapsuite import __version__
-
     p = argparse.ArgumentParser(prog="tapsuite", description="Statistics of tapped granular packings "
                                 "(Paillusson & Frenkel, 'Probing ergodicity in granular matter').")
     p.add_argument("--version", action="version", version=f"tapsuite {__version__}")
@@ -140,8 +145,6 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
 
     def common(q, *, ensemble_overrides=True):
-        from tapsuite.engines import ENGINES
-
         q.add_argument("engine", choices=tuple(ENGINES), help="simulation engine")
         q.add_argument("scene", help="scene file (TOML)")
         q.add_argument("-o", "--output", required=True, help="results file (HDF5)")
@@ -335,7 +338,6 @@ def _announce_estimate(scene, args, log, *, layout: str, engine: str) -> None:
 def _cmd_run(args, argv) -> int:
     from edmd.ensemble import run_ensemble
     from edmd.executors import make_executor
-    from tapsuite.engines import get_engine
 
     scene = _load_scene(args)
     _output_file(args.output)
@@ -694,6 +696,11 @@ def _cmd_scene(args, argv) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
+    try:  # first: edmd's import checks that analysis and validation are this installation's
+        import edmd  # noqa: F401 (edmd._layout: a user's own analysis/ in the working directory)
+    except ImportError as exc:
+        print(f"tapsuite: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     rc = _main(args, argv)
     from analysis.store import unclosed_files
 
