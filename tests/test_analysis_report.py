@@ -265,7 +265,7 @@ def test_warnings_lead_the_report_and_skip_reasons_are_stated_once(tmp_path):
     assert "Settling of the stored measurements" in html and '<td class="num bad">12</td>' in html
 
 
-def test_replicas_that_keep_their_own_averages_are_reported_nonergodic(tmp_path):
+def test_replicas_that_keep_their_own_averages_are_reported_as_disagreeing(tmp_path):
     # A = 1: every replica fluctuates about the same mean; A = 2: each about its own (an
     # offset of 1 sd per replica). 200 replicas x 400 taps, tau_int ~ 3: the test across
     # replicas must tell them apart, in the summary, the overview and the scope notes.
@@ -277,8 +277,8 @@ def test_replicas_that_keep_their_own_averages_are_reported_nonergodic(tmp_path)
     s = write_report(tmp_path / "replicas.npz", tmp_path / "out", K=10, bootstrap=0)
     rep = s["replica_ergodicity"]
     assert rep["1.0"]["verdict"].startswith("consistent with ergodic"), rep["1.0"]
-    assert rep["2.0"]["verdict"].startswith("nonergodic"), rep["2.0"]
+    assert rep["2.0"]["verdict"].startswith("replica averages disagree"), rep["2.0"]
     assert rep["2.0"]["between_fraction"] > 0.5
     md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
-    assert "| nonergodic |" in md and "Across the ensemble's replicas" in md
+    assert "| replica averages disagree (F = " in md and "Across the ensemble's replicas" in md
     assert not any(n.startswith("Fig. 4") for n in s["notes"])   # shown: no "too small" note
