@@ -591,6 +591,8 @@ def _cmd_calibrate(args, argv) -> int:
         log(f"tapsuite: measuring e(u) of {args.scene}'s [lammps] contact into {args.output}")
         doc = calibrate(scene, work, speeds=args.speeds)
     e = doc["restitution_table"]["e"]
+    if doc["edmd_note"]:
+        print(f"tapsuite: WARNING: {doc['edmd_note']}", file=sys.stderr)
     _final(f"tapsuite: calibration written to {Path(args.output) / 'law.toml'}: e(u) from {min(e):.3g} to {max(e):.3g} over "
            f"u = {doc['restitution_table']['u'][0]:g}-{doc['restitution_table']['u'][-1]:g}; wall - pair up to "
            f"{doc['wall_minus_pair_max']:.2g}, timestep error up to {doc['timestep_error_max']:.2g}")

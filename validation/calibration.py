@@ -78,7 +78,8 @@ def _record(lmp, names: list[str], steps: int) -> np.ndarray:
 
 def lammps_collision(geometry: str, *, contact_model: str = "hertz", stiffness: float,
                      restitution: float, speed: float, timestep: float,
-                     gap: float = 0.02) -> CollisionResult:
+                     gap: float = 0.02, damping: str = "coeff_restitution",
+                     damping_coefficient: float | None = None) -> CollisionResult:
     """One head-on collision at relative normal ``speed``, gravity off.
 
     The spheres start ``gap`` apart (surface to surface) and are followed until they have
@@ -95,7 +96,8 @@ def lammps_collision(geometry: str, *, contact_model: str = "hertz", stiffness: 
             "inputs": inputs_dir(), "geometry": geometry, "contact_model": contact_model,
             "stiffness": repr(float(stiffness)), "restitution": repr(float(restitution)),
             "dt": repr(float(timestep)), "gravity": "0", "speed": repr(float(speed)),
-            "gap": repr(float(gap)), "height": repr(0.5 + gap),
+            "gap": repr(float(gap)), "height": repr(0.5 + gap), "damping": damping,
+            "normal_damping": repr(float(damping_coefficient if damping == "viscoelastic" else restitution)),
         })
         if geometry == "wall":
             lammps_command(lmp, "variable calib_overlap equal 0.5-z[1]")
@@ -242,7 +244,7 @@ class RestitutionCurve:
 
     contact_model: str
     stiffness: float
-    restitution_requested: float
+    restitution_requested: float   # coeff_restitution's e (viscoelastic: the scene's nominal e, unused)
     timestep: float
     speeds: np.ndarray         # impact speeds u
     pair: np.ndarray           # e(u), two spheres
@@ -251,6 +253,8 @@ class RestitutionCurve:
     wall_err: np.ndarray
     contact_times: np.ndarray  # pair, measured
     max_overlaps: np.ndarray   # pair, measured
+    damping: str = "coeff_restitution"
+    damping_coefficient: float | None = None
 
     def to_dict(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
@@ -275,7 +279,8 @@ def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
             # the gap scales with the speed so that a slow collision does not spend its steps in flight
             gap = float(min(0.02, 2.0 * u * params.contact_time_at(u, geom)))
             kw = dict(contact_model=params.contact_model, stiffness=params.stiffness,
-                      restitution=restitution, speed=float(u), gap=gap)
+                      restitution=restitution, speed=float(u), gap=gap, damping=params.damping,
+                      damping_coefficient=params.damping_coefficient)
             full = lammps_collision(geom, timestep=dt, **kw)
             half = lammps_collision(geom, timestep=dt / 2.0, **kw)
             out[geom].append(full.restitution_measured)
@@ -285,7 +290,8 @@ def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
                 out["ov"].append(full.max_overlap)
     a = {k: np.asarray(v) for k, v in out.items()}
     return RestitutionCurve(params.contact_model, float(params.stiffness), float(restitution), float(dt), speeds,
-                            a["pair"], a["wall"], a["pair_err"], a["wall_err"], a["tc"], a["ov"])
+                            a["pair"], a["wall"], a["pair_err"], a["wall_err"], a["tc"], a["ov"],
+                            params.damping, params.damping_coefficient)
 
 
 def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restitution | None = None) -> None:
@@ -304,8 +310,9 @@ def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restituti
     ax.set_xscale("log")
     ax.set_xlabel(r"impact speed u  [$\sqrt{g a}$]")
     ax.set_ylabel("restitution e(u)  [1]")
-    ax.set_title(f"{curve.contact_model}, dt = {curve.timestep:.2g} " + r"$\sqrt{a/g}$"
-                 + f", requested e = {curve.restitution_requested:g}", fontsize=9)
+    damping = (f"viscoelastic, eta_n0 = {curve.damping_coefficient:g}" if curve.damping == "viscoelastic"
+               else f"coeff_restitution, requested e = {curve.restitution_requested:g}")
+    ax.set_title(f"{curve.contact_model} ({damping}), dt = {curve.timestep:.2g} " + r"$\sqrt{a/g}$", fontsize=9)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120)
@@ -322,11 +329,19 @@ def calibrate(scene, outdir, *, speeds=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     table = curve.table()
     (out / "law.toml").write_text(
-        f"# e(u) of {scene.source}'s [lammps] contact ({curve.contact_model}, requested e = "
-        f"{curve.restitution_requested:g}, dt = {curve.timestep:.3g}), measured by head-on pair collisions\n"
+        f"# e(u) of {scene.source}'s [lammps] contact ({curve.contact_model}, damping {curve.damping}"
+        + (f" eta_n0 = {curve.damping_coefficient:g}" if curve.damping == "viscoelastic"
+           else f", requested e = {curve.restitution_requested:g}")
+        + f", dt = {curve.timestep:.3g}), measured by head-on pair collisions\n"
         "# (tapsuite calibrate lammps; the wall's e(u) and each value's timestep error: calibration.json)\n"
         + dump_toml({"restitution": table}))
-    doc = {"scene": str(scene.source), "curve": curve.to_dict(), "restitution_table": table,
+    low = float(curve.pair[0])
+    edmd_note = ("" if low >= 1.0 - 1e-3 else
+                 f"e = {low:.3g} at the slowest speed, and the table keeps it below: a law with e < 1 as u -> 0 "
+                 "makes an event-driven bed collapse inelastically (infinitely many collisions in finite time, "
+                 "docs/engine.md), so the EDMD engine can run this table only over a tap, not to a settled bed; "
+                 "the closest law both engines can run must reach e = 1 at low speed")
+    doc = {"scene": str(scene.source), "curve": curve.to_dict(), "restitution_table": table, "edmd_note": edmd_note,
            "wall_minus_pair_max": float(np.max(np.abs(curve.wall - curve.pair))),
            "timestep_error_max": float(max(curve.pair_err.max(), curve.wall_err.max()))}
     (out / "calibration.json").write_text(json.dumps(doc, indent=1) + "\n")

@@ -95,6 +95,14 @@ def lammps_command(lmp, command: str, *, params: LammpsParams | None = None) -> 
         raise lammps_failure(str(exc), f"`{command}`", params) from exc
 
 
+def damping_variables(params: LammpsParams, restitution: float) -> dict[str, str]:
+    """``damping`` and ``normal_damping`` of contact.in and wall.in: the damping model and its
+    coefficient (the constant e for coeff_restitution, eta_n0 for viscoelastic)."""
+    if params.damping == "viscoelastic":
+        return {"damping": "viscoelastic", "normal_damping": repr(float(params.damping_coefficient))}
+    return {"damping": "coeff_restitution", "normal_damping": repr(float(restitution))}
+
+
 def driver_variables(params: LammpsParams, *, restitution: float, gravity: float,
                      layer_height: float) -> dict[str, str]:
     """The LAMMPS variables ``bed.in`` needs (all but ``data_file``), as strings."""
@@ -104,6 +112,7 @@ def driver_variables(params: LammpsParams, *, restitution: float, gravity: float
         "contact_model": p.contact_model,
         "stiffness": repr(float(p.stiffness)),
         "restitution": repr(float(restitution)),
+        **damping_variables(p, restitution),
         "gravity": repr(float(gravity)),
         "dt": repr(p.timestep),
         "integrator": p.integrator,

@@ -87,6 +87,8 @@ class LammpsParams:
     settle_kinetic_energy: float = 1e-8
     settle_check_interval: float = 0.5
     restitution: float | None = None
+    damping: str = "coeff_restitution"
+    damping_coefficient: float | None = None
     integrator: str = "nve"
     neighbor_skin: float = 0.3
     source: str = "<table>"
@@ -116,6 +118,11 @@ class LammpsParams:
 
 def _check_lammps(v: dict, ctx: TableContext) -> None:
     """The keys that depend on each other (the scene loader runs this too)."""
+    if v.get("damping") == "viscoelastic":
+        if v.get("contact_model") != "hertz":
+            raise ctx.error("damping = \"viscoelastic\" is a Hertz damping: needs contact_model = \"hertz\"")
+        if v.get("damping_coefficient") is None:
+            raise ctx.error("damping = \"viscoelastic\" needs damping_coefficient (LAMMPS's eta_n0)")
     has_tc, has_k = v["contact_time"] is not None, v["stiffness"] is not None
     if has_tc == has_k:
         raise ctx.error("must give exactly one of contact_time and stiffness "
@@ -150,6 +157,13 @@ LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", c
         doc="the constant e LAMMPS uses when `[restitution]` is not constant"),
     Key("integrator", "choice", "nve", choices=("nve", "nve/sphere"), doc="identical when frictionless"),
     Key("neighbor_skin", "float", 0.3, gt=0.0, le=1.0, doc="neighbour-list skin, a"),
+    Key("damping", "choice", "coeff_restitution", choices=("coeff_restitution", "viscoelastic"),
+        doc="normal damping: `\"coeff_restitution\"`, one e at every speed; `\"viscoelastic\"` (Hertz), "
+            "e -> 1 as u -> 0 (Brilliantov et al.), set by `damping_coefficient`; measure its e(u) with "
+            "`tapsuite calibrate lammps`"),
+    Key("damping_coefficient", "float", None, gt=0.0, when=("damping", "viscoelastic"),
+        default_doc="required with `damping = \"viscoelastic\"`",
+        doc="LAMMPS's eta_n0 (eta_n = eta_n0 a m_eff, a the contact radius), 1/(time distance)"),
 )))
 
 
@@ -186,6 +200,7 @@ def params_from_table(decl: Table, table: Mapping, *, source: str = "<scene>") -
         settle_kinetic_energy=v["settle_kinetic_energy"], settle_check_interval=v["settle_check_interval"],
         restitution=v["restitution"], integrator=v.get("integrator", "nve"),
         neighbor_skin=v["neighbor_skin"], source=source, table=decl.name,
+        damping=v.get("damping", "coeff_restitution"), damping_coefficient=v.get("damping_coefficient"),
     )
 
 
