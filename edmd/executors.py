@@ -81,7 +81,21 @@ def _die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="tapsuite-parent-watch", daemon=True).start()
 
 
-class SerialExecutor:
+class Executor:
+    """The protocol every executor follows: ``imap_unordered(fn, tasks)`` yields
+    ``(key, result, error)`` as units finish; ``close(cancel)``; a context manager."""
+
+    def close(self, cancel: bool = False) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close(cancel=exc[0] is not None)
+
+
+class SerialExecutor(Executor):
     """Runs each unit in this process, lazily, one at a time (tests, debugging, profiling)."""
 
     workers = 1
@@ -95,15 +109,6 @@ class SerialExecutor:
                 yield key, None, exc
             else:
                 yield key, result, None
-
-    def close(self, cancel: bool = False) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close(cancel=exc[0] is not None)
 
 
 class PoolExecutor(SerialExecutor):

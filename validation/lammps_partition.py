@@ -29,6 +29,7 @@ import numpy as np
 
 from edmd.simulation import tap_velocity
 from edmd.ensemble import prepare_scene_bed
+from edmd.executors import Executor
 from edmd.scene import Scene
 
 from .lammps_adapter import run_lammps_unit
@@ -114,7 +115,7 @@ def run_partitioned(worlds: list[WorldSpec], *, params: LammpsParams, restitutio
     return [_parse(lg, taps) for lg in logs]
 
 
-class PartitionExecutor:
+class PartitionExecutor(Executor):
     """An executor (``edmd.executors`` protocol) of the LAMMPS engine's units as ``-partition``
     worlds: W units at a time, one ``mpirun -np W`` job per batch. Same numbers as the
     in-process units to a few ulp (the measures come from LAMMPS' variable parser)."""
@@ -160,11 +161,3 @@ class PartitionExecutor:
                                taps=setup.taps, interval=setup.interval, layer_height=setup.layer_height,
                                gravity=setup.gravity, workdir=workdir, timeout=self.timeout)
 
-    def close(self, cancel: bool = False) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close(cancel=exc[0] is not None)
