@@ -149,12 +149,16 @@ class RunEstimate:
     cpu_seconds: float
     problems: list = field(default_factory=list)
 
-    def describe(self) -> str:
+    def describe(self, events: bool = True) -> str:
+        """``events=False``: sizes only (the event count is the EDMD engine's: a DEM leg's cost is
+        its timesteps', measured by benchmarks/bench_engines.py)."""
+        sizes = (f"estimated: results file ~{format_bytes(self.file_bytes)}, memory ~"
+                 f"{format_bytes(self.worker_bytes)} per worker")
+        if not events:
+            return sizes
         cpu = (f"{self.cpu_seconds / 3600.0:.3g} CPU-hours" if self.cpu_seconds >= 360
                else f"{self.cpu_seconds:.2g} CPU-seconds")
-        return (f"estimated: results file ~{format_bytes(self.file_bytes)}, memory ~"
-                f"{format_bytes(self.worker_bytes)} per worker, >= {self.events_per_unit * self.units:.3g} "
-                f"events (~{cpu} at {EVENTS_PER_SECOND:.2g} events/s)")
+        return sizes + f", >= {self.events_per_unit * self.units:.3g} events (~{cpu} at {EVENTS_PER_SECOND:.2g} events/s)"
 
 
 def estimate_run(scene, *, layout: str = "ensemble", engine: str = "edmd", output=None,

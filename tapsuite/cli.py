@@ -328,6 +328,9 @@ def _announce_estimate(scene, args, log, *, layout: str, engine: str) -> None:
     est = estimate_run(scene, layout=layout, engine=engine, output=args.output, resume=args.resume)
     if est.problems:
         return  # the runner refuses it, naming the scene key
+    if engine != "edmd":  # the event estimate is the hard-sphere engine's, not a DEM leg's
+        log(f"tapsuite: {est.describe(events=False)} (its CPU cost: benchmarks/bench_engines.py)")
+        return
     if est.cpu_seconds > WARN_CPU_SECONDS:
         print(f"tapsuite: warning: a long run: {est.describe()}; the events are a lower bound "
               "(a chattering restitution law needs more)", file=sys.stderr, flush=True)
