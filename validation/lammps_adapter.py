@@ -38,6 +38,18 @@ __all__ = ["LAMMPS", "EXTRA_PER_TAP", "run_lammps_unit", "soft_sphere_metadata"]
 EXTRA_PER_TAP = ("max_overlap", "tapped")
 
 
+def unit_result(s, t0: float) -> dict:
+    """A soft-sphere leg's tap series (LAMMPS or LIGGGHTS) as the runner's per-tap arrays:
+    ``events`` counts timesteps; ``t0``: the unit's perf_counter start."""
+    return {
+        "frames": s.frames,
+        "volumes": s.volumes, "bulk_volumes": s.bulk_volumes,
+        "kinetic_energy": s.kinetic_energy, "events": s.steps.astype(np.int64),
+        "max_overlap": s.max_overlap, "tapped": s.tapped.astype(np.float64),
+        "wall_seconds": time.perf_counter() - t0,
+    }
+
+
 def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int, snapshot_every: int = 0,
                     source: str = "<lammps work unit scene>") -> dict:
     """One replica at one amplitude through LAMMPS: the per-tap arrays (``frames`` with
@@ -52,13 +64,7 @@ def run_lammps_unit(scene_text: str, amplitude: float, replica: int, seed: int, 
                             restitution=setup.restitution, taps=setup.taps,
                             interval=setup.interval, layer_height=setup.layer_height,
                             gravity=setup.gravity, snapshot_every=snapshot_every)
-    return {
-        "frames": s.frames,
-        "volumes": s.volumes, "bulk_volumes": s.bulk_volumes,
-        "kinetic_energy": s.kinetic_energy, "events": s.steps.astype(np.int64),
-        "max_overlap": s.max_overlap, "tapped": s.tapped.astype(np.float64),
-        "wall_seconds": time.perf_counter() - t0,
-    }
+    return unit_result(s, t0)
 
 
 def soft_sphere_metadata(scene, table: str = "lammps", *, setup=None, **more) -> dict:

@@ -25,13 +25,12 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from edmd.engines import Engine
 from edmd.ensemble import prepare_scene_bed
 from edmd.scene import Scene
 
-from .lammps_adapter import EXTRA_PER_TAP, soft_sphere_metadata
+from .lammps_adapter import EXTRA_PER_TAP, soft_sphere_metadata, unit_result
 from .lammps_engine import export_bed
 from .lammps_scene import LammpsSceneError
 from .liggghts_engine import (LiggghtsMissing, LiggghtsOverlapError, find_liggghts, liggghts_version,
@@ -79,13 +78,7 @@ def run_liggghts_unit(scene_text: str, amplitude: float, replica: int, seed: int
                               taps=soft.taps, interval=soft.interval, layer_height=soft.layer_height,
                               gravity=soft.gravity, timeout=unit_timeout(setup), snapshot_every=snapshot_every,
                               poisson=setup.poisson_ratio)
-    return {
-        "frames": s.frames,
-        "volumes": s.volumes, "bulk_volumes": s.bulk_volumes,
-        "kinetic_energy": s.kinetic_energy, "events": s.steps.astype(np.int64),
-        "max_overlap": s.max_overlap, "tapped": s.tapped.astype(np.float64),
-        "wall_seconds": time.perf_counter() - t0,
-    }
+    return unit_result(s, t0)
 
 
 def _extra_fields(scene) -> tuple[str, ...]:
