@@ -245,7 +245,8 @@ PROSE = {
         "The ensemble's replicas, past their equilibrium step, are trajectories too: if the "
         "dynamics are ergodic their time averages agree within what their own autocorrelation "
         "allows. Each replica's series is cut into batches of at least 10 τ_int and a one-way "
-        "ANOVA compares the batch means between and within replicas (F); the spread of the "
+        "ANOVA compares the batch means between and within replicas (F), after a check that no replica "
+        "still drifts (trends of its batch means; a drift gives 'cannot tell'); the spread of the "
         "replicas' averages is given in ensemble standard deviations, with the smallest spread "
         "the test detects with 80 % probability. It compares means only: replicas whose "
         "histograms differ in shape but not in mean pass it."),
