@@ -62,6 +62,7 @@ from analysis.render import (Cell, Section, Table, columns_table, figure, format
 from analysis.store import open_results
 from edmd.snapshots import snapshot_dir_for
 
+from .contact_series import contact_time_series, plot_series, series_markdown
 from .structure import structure as measure_structure
 
 try:
@@ -665,8 +666,12 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
     report in ``outdir/<k>-<stem of store k>/`` (k = 1, 2, ...) and, in ``outdir``,
     ``comparisons.json`` and ``comparisons.md``: one row per other store (engine, version,
     the verdicts' counts) and, per measure and amplitude, each store's <phi> against the
-    reference's (relative difference and its distance in combined standard errors). Returns
-    ``{"reference", "comparisons": [...], "warnings": [...]}`` (the warnings of every pair).
+    reference's (relative difference and its distance in combined standard errors). When two
+    or more of the others are one DEM engine at different contact times, their series is
+    extrapolated to t_c -> 0 against the reference (:mod:`validation.contact_series`) and
+    drawn (``contact_series_<engine>_<measure>.png``). Returns ``{"reference",
+    "comparisons": [...], "warnings": [...]}`` (the warnings of every pair) and, with a
+    series, ``"contact_time_series"``.
     """
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
@@ -714,6 +719,19 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
                      f"{format_value(r['phi_difference_sigma'])}" if r else "—" for r in rows]
             lines.append(f"| {format_value(a)} | {format_value(first['mean_phi_a'], first['se_phi_a'])} | "
                          + " | ".join(cells) + " |")
+    series = contact_time_series(paths[0], paths[1:], tail=tail)
+    if series:
+        import matplotlib.pyplot as plt
+        summary["contact_time_series"] = series
+        lines += series_markdown(series)
+        for s in series:
+            for m in MEASURES:
+                name = f"contact_series_{s['engine']}_{m}.png"
+                fig = plot_series(s, m)
+                fig.savefig(out / name, dpi=100)
+                plt.close(fig)
+                lines += ["", f"![paired Δφ of {s['engine']} against t_c ({_MEASURE_WORD[m]})]({name})"]
+        (out / "comparisons.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     if warnings:
         lines += ["", "## Warnings", ""] + [f"* {w}" for w in warnings]
     (out / "comparisons.md").write_text("\n".join(lines) + "\n", encoding="utf-8")

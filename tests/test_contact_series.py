@@ -1,0 +1,146 @@
+"""The contact-time series and its extrapolation to t_c -> 0 (analysis.extrapolation,
+validation.contact_series, and the t_c section of ``tapsuite compare``)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from analysis.extrapolation import paired_extrapolation
+from analysis.store import ResultsStore
+from validation.compare import write_comparisons
+from validation.contact_series import contact_time_series
+
+TCS = (1e-2, 3e-3, 1e-3)
+
+
+def test_intercept_is_the_least_squares_line_of_the_means():
+    # unweighted least squares is linear in the data: the mean of per-replica intercepts is
+    # the intercept of the line through the per-t_c means (scipy.stats.linregress)
+    rng = np.random.default_rng(11)
+    y = 0.60 + 2.0 * np.array(TCS)[:, None] + rng.normal(0, 0.01, (3, 25))
+    ref = rng.normal(0.59, 0.01, 25)
+    fit = paired_extrapolation(TCS, y, ref)
+    lr = stats.linregress(TCS, y.mean(axis=1))
+    assert fit.value == pytest.approx(lr.intercept, rel=1e-12)
+    assert fit.slope == pytest.approx(lr.slope, rel=1e-10)
+    assert fit.difference == pytest.approx(lr.intercept - ref.mean(), rel=1e-10)
+    assert fit.n == 25 and len(fit.differences) == 3
+
+
+def test_error_covers_the_truth_at_the_stated_rate():
+    # shared per-replica noise (the same bed in every engine and at every t_c) makes the
+    # paired error smaller than independent error bars would say; its coverage must still be
+    # right: over 2000 synthetic studies the 2 sigma interval holds the true difference
+    # (0.004) in 95 % +- 1.5 % (2000 trials: binomial sd 0.5 %, and the t-distribution of
+    # 20 replicas widens 2 sigma's 95.4 % to ~94 %)
+    rng = np.random.default_rng(5)
+    x = np.array(TCS)
+    hits, ses, indep = 0, [], []
+    for _ in range(2000):
+        bed = rng.normal(0.0, 0.02, 20)                      # the replica's own packing
+        y = 0.604 + 1.5 * x[:, None] + bed + rng.normal(0, 0.003, (3, 20))
+        ref = 0.600 + bed + rng.normal(0, 0.003, 20)
+        f = paired_extrapolation(x, y, ref)
+        hits += abs(f.difference - 0.004) <= 2 * f.difference_se
+        ses.append(f.difference_se)
+        indep.append(math.hypot(f.value_se, ref.std(ddof=1) / math.sqrt(20)))
+    assert 0.925 <= hits / 2000 <= 0.965
+    assert np.median(ses) < 0.5 * np.median(indep)        # pairing is what buys the precision
+
+
+def test_line_check_sees_a_bent_series_and_passes_a_straight_one():
+    rng = np.random.default_rng(2)
+    x = np.array(TCS)
+    noise = rng.normal(0, 1e-4, (3, 30))
+    straight = paired_extrapolation(x, 0.6 + 3.0 * x[:, None] + noise)
+    bent = paired_extrapolation(x, 0.6 + 3e4 * x[:, None] ** 2 + noise)   # 3e4 x^2: 3 at x = 1e-2
+    assert straight.line_fits is True and bent.line_fits is False
+    assert math.isnan(straight.difference)                                 # no reference given
+    two = paired_extrapolation(x[:2], 0.6 + noise[:2])
+    assert two.line_fits is None
+
+
+@pytest.mark.parametrize("x, y, ref, match", [
+    ([1e-2], np.ones((1, 5)), None, "at least two abscissae"),
+    ([1e-2, 1e-2], np.ones((2, 5)), None, "distinct"),
+    ([1e-2, 1e-3], np.ones((3, 5)), None, "shape"),
+    ([1e-2, 1e-3], np.ones((2, 5)), np.ones(4), "one value per replica"),
+    ([1e-2, 1e-3], np.array([[1.0, np.nan], [1.0, 1.0]]), None, "at least two replicas"),
+])
+def test_bad_series_is_named(x, y, ref, match):
+    with pytest.raises(ValueError, match=match):
+        paired_extrapolation(x, y, ref)
+
+
+def _store(path, engine, tc, volumes, seeds):
+    amps = sorted(volumes)
+    reps, taps1 = volumes[amps[0]].shape
+    meta = None if tc is None else {engine: {"contact_time": tc, "stiffness": 1.0 / tc ** 2.5, "restitution": 0.5}}
+    with ResultsStore.create(path, scene_text="# test\n", engine=engine, engine_version="0", amplitudes=amps,
+                             replicas=reps, taps=taps1 - 1, seeds=seeds, n_particles=30,
+                             box_lengths=(4.0, 4.0), metadata=meta) as st:
+        for a in amps:
+            for r in range(reps):
+                st.write_replica(a, r, volumes=volumes[a][r], bulk_volumes=0.9 * volumes[a][r],
+                                 kinetic_energy=np.zeros(taps1), events=np.zeros(taps1, np.int64))
+    return path
+
+
+def test_compare_reports_the_series_and_its_limit(tmp_path):
+    # DEM packings that approach the reference's linearly in t_c (phi lower by 1.5 t_c, 0.015
+    # at t_c = 1e-2): the extrapolated paired difference must come out ~0 within its error,
+    # far closer than the softest t_c's, with a straight line and the verdict holding
+    rng = np.random.default_rng(8)
+    seeds = np.arange(12, dtype=np.uint64)
+    nv = 30 * math.pi / 6
+    base = {a: 40.0 + a + rng.normal(0, 0.5, (12, 5)) for a in (4.5, 6.0, 8.0)}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    dem = [_store(tmp_path / f"lammps-{tc:g}.h5", "lammps", tc,
+                  {a: nv / (nv / v - 1.5 * tc + rng.normal(0, 1e-4, v.shape)) for a, v in base.items()}, seeds)
+           for tc in TCS]
+    series = contact_time_series(ref, dem, tail=2)
+    assert len(series) == 1
+    s = series[0]
+    assert s["contact_times"] == list(TCS) and s["paired_seeds"] == 12
+    assert s["differing_settings"] == {}                   # the stiffness follows from t_c
+    for r in s["rows"]:
+        assert abs(r["extrapolated"]) <= 3 * r["extrapolated_se"]
+        assert r["extrapolated_se"] < 0.2 * abs(r["differences"][0])
+        assert r["line_fits"] is True and r["agrees"]
+    assert all(v["status"] == "holds" for v in s["verdicts"])
+
+    summary = write_comparisons([ref] + dem, tmp_path / "cmp", tail=2)
+    assert summary["contact_time_series"][0]["engine"] == "lammps"
+    md = (tmp_path / "cmp" / "comparisons.md").read_text()
+    assert "contact-time series against edmd" in md and "Δφ at t_c -> 0" in md
+    assert (tmp_path / "cmp" / "contact_series_lammps_volume.png").stat().st_size > 1000
+    on_disk = json.loads((tmp_path / "cmp" / "comparisons.json").read_text())
+    assert on_disk["contact_time_series"][0]["rows"][0]["n"] == 12
+
+
+def test_a_dem_leg_that_does_not_converge_fails(tmp_path):
+    # soft spheres that stay 1 % looser whatever the stiffness: neither the stiffest t_c nor
+    # the extrapolation reaches the reference, and the verdict says so
+    rng = np.random.default_rng(9)
+    seeds = np.arange(10, dtype=np.uint64)
+    base = {6.0: 45.0 + rng.normal(0, 0.3, (10, 4))}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    dem = [_store(tmp_path / f"l{k}.h5", "lammps", tc, {6.0: 1.01 * base[6.0] + rng.normal(0, 0.01, (10, 4))}, seeds)
+           for k, tc in enumerate(TCS[:2])]
+    (s,) = contact_time_series(ref, dem)
+    assert all(v["status"] == "fails" for v in s["verdicts"])
+    assert all(not r["agrees"] and not r["stiffest_agrees"] for r in s["rows"])
+
+
+def test_one_contact_time_is_no_series(tmp_path):
+    seeds = np.arange(4, dtype=np.uint64)
+    base = {6.0: np.full((4, 3), 45.0)}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    one = _store(tmp_path / "l.h5", "lammps", 1e-2, base, seeds)
+    assert contact_time_series(ref, [one]) == []
+    twin = _store(tmp_path / "l2.h5", "lammps", 1e-2, base, seeds)
+    with pytest.raises(ValueError, match="share a contact time"):
+        contact_time_series(ref, [one, twin, _store(tmp_path / "l3.h5", "lammps", 1e-3, base, seeds)])
