@@ -74,3 +74,50 @@ def test_a_viscoelastic_table_without_its_coefficient_or_on_hooke_is_named(tmp_p
     path = _viscoelastic_scene(tmp_path, extra, model)
     assert main(["scene", str(path)]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_the_default_wall_coefficient_gives_the_wall_the_pairs_e_at_every_speed(tmp_path):
+    # e of a viscoelastic Hertz contact depends on eta_n0 R_eff^(1/5) m_eff^(3/5) only (the
+    # equation of motion is self-similar), and a sphere on the wall has twice a pair's R_eff
+    # and m_eff: eta_wall = eta 2^(-4/5) must give the same e(u) to the timestep error
+    # (|e(dt) - e(dt/2)| up to 3.2e-3 here, dt = t_c / 20; the two curves differ by 1.4e-3).
+    # Without it the wall is more dissipative (e lower by 0.07).
+    out = tmp_path / "cal"
+    assert main(["calibrate", "lammps", str(_viscoelastic_scene(tmp_path)), "-o", str(out),
+                 "--speeds", SPEEDS, "-q"]) == 0
+    curve = json.loads((out / "calibration.json").read_text())["curve"]
+    assert curve["wall_damping_coefficient"] == pytest.approx(3000.0 * 2 ** -0.8, rel=1e-12)
+    assert np.max(np.abs(np.subtract(curve["wall"], curve["pair"]))) < 3e-3
+    same = tmp_path / "same"
+    scene = _viscoelastic_scene(tmp_path, 'damping_coefficient = 3000.0\nwall_damping_coefficient = 3000.0\n')
+    assert main(["calibrate", "lammps", str(scene), "-o", str(same), "--speeds", SPEEDS, "-q"]) == 0
+    c2 = json.loads((same / "calibration.json").read_text())["curve"]
+    assert np.all(np.subtract(c2["pair"], c2["wall"]) > 0.05)
+
+
+def test_damping_contact_time_keeps_e_of_u_along_a_contact_time_series(tmp_path):
+    # eta_n0 k^(-3/5) fixed keeps the viscoelastic e(u), and k ~ t_c^(-5/2): the coefficient
+    # given at t_c = 1e-2 and scaled to t_c = 3e-3 must measure the same e(u) to the timestep
+    # error (at u = 0.01 and 0.3 they agree to 1e-11; at u = 8 the step grid's phase against
+    # the contact moves e by up to 7e-3 at dt = t_c / 20, measured, so dt = t_c / 80 here,
+    # where it is below 1e-3); the unscaled coefficient at 3e-3 is a far less dissipative law
+    curves = {}
+    for name, extra, tc in (("ref", "", "1e-2"), ("scaled", "damping_contact_time = 1e-2\n", "3e-3"),
+                            ("unscaled", "", "3e-3")):
+        scene = _viscoelastic_scene(tmp_path, "damping_coefficient = 3000.0\n" + extra)
+        text = scene.read_text()
+        assert "\ncontact_time = 1e-2\n" in text and "\ntimestep_fraction = 0.05\n" in text
+        text = text.replace("\ntimestep_fraction = 0.05\n", "\ntimestep_fraction = 0.0125\n", 1)
+        scene.write_text(text.replace("\ncontact_time = 1e-2\n", f"\ncontact_time = {tc}\n", 1))
+        assert main(["calibrate", "lammps", str(scene), "-o", str(tmp_path / name), "--speeds", SPEEDS, "-q"]) == 0
+        curves[name] = json.loads((tmp_path / name / "calibration.json").read_text())["curve"]
+    assert curves["scaled"]["damping_coefficient"] == pytest.approx(3000.0 * (1e-2 / 3e-3) ** 1.5, rel=1e-12)
+    assert np.max(np.abs(np.subtract(curves["scaled"]["pair"], curves["ref"]["pair"]))) < 2e-3
+    assert np.all(np.subtract(curves["unscaled"]["pair"], curves["ref"]["pair"]) > 0.03)
+
+
+def test_a_wall_coefficient_without_the_viscoelastic_damping_is_named(tmp_path, capsys):
+    text = open("scenes/validation.toml").read().replace("[lammps]\n", "[lammps]\nwall_damping_coefficient = 1.0\n", 1)
+    (tmp_path / "s.toml").write_text(text)
+    assert main(["scene", str(tmp_path / "s.toml")]) == 2
+    assert "wall_damping_coefficient" in capsys.readouterr().err

@@ -113,3 +113,45 @@ def test_a_missing_liggghts_says_how_to_install_it(monkeypatch, tmp_path):
     monkeypatch.setenv("TAPSUITE_LIGGGHTS", str(tmp_path / "nowhere"))
     with pytest.raises(LiggghtsMissing, match="apt-get install -y liggghts"):
         find_liggghts()
+
+
+def _pair_restitution(tmp_path, p, speed):
+    from validation.liggghts_engine import _read_dump, run_liggghts_taps
+
+    x = np.array([[1.0, 2.0, 5.0], [2.02, 2.0, 5.0]])
+    v = np.array([[speed / 2, 0.0, 0.0], [-speed / 2, 0.0, 0.0]])
+    data = write_data_file(tmp_path / "two.data", x, (6.0, 4.0), velocities=v)
+    run_liggghts_taps(data, 0.0, params=p, restitution=math.nan, taps=1, interval=0.05, workdir=tmp_path / "w")
+    _, v1 = _read_dump(tmp_path / "w" / "tap_1.dump", 2)
+    return (v1[1, 0] - v1[0, 0]) / speed
+
+
+@needs_liggghts
+@pytest.mark.parametrize("speed", [1.0, 4.0])
+def test_the_viscoelastic_contact_is_lammps_viscoelastic_contact(tmp_path, speed):
+    # LIGGGHTS' hertz/stiffness (gamman M* sqrt(R* delta) v_n) is LAMMPS' hertz with damping
+    # viscoelastic (eta_n0 a m_eff v_n): with kn = k and gamman = eta_n0, the same e to
+    # rounding (measured: 13 digits), at a speed-dependent e that the constant-e contact lacks
+    from validation.calibration import lammps_collision
+
+    p = _params(damping="viscoelastic", damping_coefficient=3000.0)
+    measured = _pair_restitution(tmp_path, p, speed)
+    ref = lammps_collision("pair", stiffness=p.stiffness, restitution=0.5, speed=speed, timestep=p.timestep,
+                           damping="viscoelastic", damping_coefficient=3000.0, gap=0.02)
+    assert measured == pytest.approx(ref.restitution_measured, rel=1e-9)
+    assert 0.6 < measured < 0.8
+
+
+@needs_liggghts
+def test_the_viscoelastic_wall_has_the_pairs_e(tmp_path):
+    # the wall is atom type 2 with the wall's eta_n0 (eta 2^(-4/5)); a sphere falling onto it
+    # under gravity (which acts during the 0.01 contact: ~1e-3 on e) rebounds with the pairs' e
+    from validation.liggghts_engine import _read_dump, run_liggghts_taps
+
+    p, speed = _params(damping="viscoelastic", damping_coefficient=3000.0), 4.0
+    data = write_data_file(tmp_path / "one.data", np.array([[1.0, 1.0, 0.52]]), (2.0, 2.0),
+                           velocities=np.array([[0.0, 0.0, -speed]]))
+    run_liggghts_taps(data, 0.0, params=p, restitution=math.nan, taps=1, interval=0.05, workdir=tmp_path / "w")
+    x, v = _read_dump(tmp_path / "w" / "tap_1.dump", 1)
+    wall = math.sqrt(v[0, 2] ** 2 + 2.0 * (x[0, 2] - 0.5)) / math.sqrt(speed ** 2 + 2.0 * 0.02)
+    assert wall == pytest.approx(_pair_restitution(tmp_path, p, speed), abs=2e-3)

@@ -79,7 +79,8 @@ def _record(lmp, names: list[str], steps: int) -> np.ndarray:
 def lammps_collision(geometry: str, *, contact_model: str = "hertz", stiffness: float,
                      restitution: float, speed: float, timestep: float,
                      gap: float = 0.02, damping: str = "coeff_restitution",
-                     damping_coefficient: float | None = None) -> CollisionResult:
+                     damping_coefficient: float | None = None,
+                     wall_damping_coefficient: float | None = None) -> CollisionResult:
     """One head-on collision at relative normal ``speed``, gravity off.
 
     The spheres start ``gap`` apart (surface to surface) and are followed until they have
@@ -98,6 +99,9 @@ def lammps_collision(geometry: str, *, contact_model: str = "hertz", stiffness: 
             "dt": repr(float(timestep)), "gravity": "0", "speed": repr(float(speed)),
             "gap": repr(float(gap)), "height": repr(0.5 + gap), "damping": damping,
             "normal_damping": repr(float(damping_coefficient if damping == "viscoelastic" else restitution)),
+            "wall_damping": repr(float(restitution if damping != "viscoelastic" else
+                                       wall_damping_coefficient if wall_damping_coefficient is not None
+                                       else damping_coefficient)),
         })
         if geometry == "wall":
             lammps_command(lmp, "variable calib_overlap equal 0.5-z[1]")
@@ -255,6 +259,7 @@ class RestitutionCurve:
     max_overlaps: np.ndarray   # pair, measured
     damping: str = "coeff_restitution"
     damping_coefficient: float | None = None
+    wall_damping_coefficient: float | None = None
 
     def to_dict(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
@@ -280,7 +285,8 @@ def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
             gap = float(min(0.02, 2.0 * u * params.contact_time_at(u, geom)))
             kw = dict(contact_model=params.contact_model, stiffness=params.stiffness,
                       restitution=restitution, speed=float(u), gap=gap, damping=params.damping,
-                      damping_coefficient=params.damping_coefficient)
+                      damping_coefficient=params.damping_coefficient,
+                      wall_damping_coefficient=params.wall_damping_coefficient)
             full = lammps_collision(geom, timestep=dt, **kw)
             half = lammps_collision(geom, timestep=dt / 2.0, **kw)
             out[geom].append(full.restitution_measured)
@@ -291,7 +297,7 @@ def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
     a = {k: np.asarray(v) for k, v in out.items()}
     return RestitutionCurve(params.contact_model, float(params.stiffness), float(restitution), float(dt), speeds,
                             a["pair"], a["wall"], a["pair_err"], a["wall_err"], a["tc"], a["ov"],
-                            params.damping, params.damping_coefficient)
+                            params.damping, params.damping_coefficient, params.wall_damping_coefficient)
 
 
 def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restitution | None = None) -> None:
@@ -310,7 +316,8 @@ def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restituti
     ax.set_xscale("log")
     ax.set_xlabel(r"impact speed u  [$\sqrt{g a}$]")
     ax.set_ylabel("restitution e(u)  [1]")
-    damping = (f"viscoelastic, eta_n0 = {curve.damping_coefficient:g}" if curve.damping == "viscoelastic"
+    damping = (f"viscoelastic, eta_n0 = {curve.damping_coefficient:.4g}, wall {curve.wall_damping_coefficient:.4g}"
+               if curve.damping == "viscoelastic"
                else f"coeff_restitution, requested e = {curve.restitution_requested:g}")
     ax.set_title(f"{curve.contact_model} ({damping}), dt = {curve.timestep:.2g} " + r"$\sqrt{a/g}$", fontsize=9)
     ax.grid(alpha=0.3, which="both")
@@ -330,7 +337,8 @@ def calibrate(scene, outdir, *, speeds=None) -> dict:
     table = curve.table()
     (out / "law.toml").write_text(
         f"# e(u) of {scene.source}'s [lammps] contact ({curve.contact_model}, damping {curve.damping}"
-        + (f" eta_n0 = {curve.damping_coefficient:g}" if curve.damping == "viscoelastic"
+        + (f" eta_n0 = {curve.damping_coefficient:.6g}, wall {curve.wall_damping_coefficient:.6g}"
+           if curve.damping == "viscoelastic"
            else f", requested e = {curve.restitution_requested:g}")
         + f", dt = {curve.timestep:.3g}), measured by head-on pair collisions\n"
         "# (tapsuite calibrate lammps; the wall's e(u) and each value's timestep error: calibration.json)\n"

@@ -32,7 +32,7 @@ SIGMA = 2.0   # the t_c -> 0 difference agrees within SIGMA paired standard erro
 MEASURES = ("volume", "bulk_volume")
 _WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Engine-table keys that follow from the contact time (not a different contact).
-_DERIVED = ("contact_time", "stiffness", "timestep", "damping_coefficient", "source")
+_DERIVED = ("contact_time", "stiffness", "timestep", "damping_coefficient", "wall_damping_coefficient", "source")
 
 
 def contact_time(results) -> float | None:

@@ -96,11 +96,14 @@ def lammps_command(lmp, command: str, *, params: LammpsParams | None = None) -> 
 
 
 def damping_variables(params: LammpsParams, restitution: float) -> dict[str, str]:
-    """``damping`` and ``normal_damping`` of contact.in and wall.in: the damping model and its
-    coefficient (the constant e for coeff_restitution, eta_n0 for viscoelastic)."""
+    """``damping``, ``normal_damping`` and ``wall_damping`` of contact.in and wall.in: the damping
+    model and its coefficients (the constant e for coeff_restitution, eta_n0 of the pairs and
+    of the wall for viscoelastic)."""
     if params.damping == "viscoelastic":
-        return {"damping": "viscoelastic", "normal_damping": repr(float(params.damping_coefficient))}
-    return {"damping": "coeff_restitution", "normal_damping": repr(float(restitution))}
+        return {"damping": "viscoelastic", "normal_damping": repr(float(params.damping_coefficient)),
+                "wall_damping": repr(float(params.wall_damping_coefficient))}
+    return {"damping": "coeff_restitution", "normal_damping": repr(float(restitution)),
+            "wall_damping": repr(float(restitution))}
 
 
 def driver_variables(params: LammpsParams, *, restitution: float, gravity: float,
@@ -145,7 +148,7 @@ class LammpsReplica:
 
     def __init__(self, params: LammpsParams, *, restitution: float, gravity: float = 1.0,
                  layer_height: float = 1.0, log: str | os.PathLike | None = None):
-        if not 0.0 < restitution <= 1.0:
+        if params.damping != "viscoelastic" and not 0.0 < restitution <= 1.0:
             raise ValueError(f"restitution must lie in (0, 1], not {restitution!r}")
         if not gravity > 0:
             raise ValueError(f"the LAMMPS leg needs gravity > 0, not {gravity!r}")

@@ -89,6 +89,8 @@ class LammpsParams:
     restitution: float | None = None
     damping: str = "coeff_restitution"
     damping_coefficient: float | None = None
+    #: the wall's eta_n0 (viscoelastic): the pair's x 2^(-4/5) unless the table gives it
+    wall_damping_coefficient: float | None = None
     integrator: str = "nve"
     neighbor_skin: float = 0.3
     source: str = "<table>"
@@ -163,8 +165,23 @@ LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", c
             "`tapsuite calibrate lammps`"),
     Key("damping_coefficient", "float", None, gt=0.0, when=("damping", "viscoelastic"),
         default_doc="required with `damping = \"viscoelastic\"`",
-        doc="LAMMPS's eta_n0 (eta_n = eta_n0 a m_eff, a the contact radius), 1/(time distance)"),
+        doc="LAMMPS's eta_n0 (eta_n = eta_n0 a m_eff, a the contact radius), 1/(time distance), "
+            "at `damping_contact_time`"),
+    Key("damping_contact_time", "float", None, gt=0.0, when=("damping", "viscoelastic"),
+        default_doc="`contact_time`",
+        doc="the contact time at which `damping_coefficient` holds; at another `contact_time` it is scaled "
+            "by (damping_contact_time / contact_time)^(3/2), which keeps e(u) (a viscoelastic Hertz e "
+            "depends on eta_n0 k^(-3/5) u^(1/5) only): one law along a contact-time series"),
+    Key("wall_damping_coefficient", "float", None, gt=0.0, when=("damping", "viscoelastic"),
+        default_doc="`damping_coefficient` x 2^(-4/5)",
+        doc="the wall's eta_n0 (scaled with `damping_coefficient`); the default gives the wall the pairs' "
+            "e(u) at every speed (e depends on eta_n0 R_eff^(1/5) m_eff^(3/5), and a sphere on the wall has "
+            "twice a pair's R_eff and m_eff)"),
 )))
+
+#: eta_wall / eta_pair that gives a sphere on the wall the pair's viscoelastic e(u): e depends
+#: on eta R_eff^(1/5) m_eff^(3/5) only, and the wall has R_eff = R, m_eff = m (a pair R/2, m/2).
+WALL_DAMPING_RATIO = 2.0 ** -0.8
 
 
 def validate_lammps_table(table: Mapping | None, *, source: str = "<scene>") -> LammpsParams:
@@ -193,6 +210,13 @@ def params_from_table(decl: Table, table: Mapping, *, source: str = "<scene>") -
     else:
         k = v["stiffness"]
         t_c = _contact.contact_time(model, k, speed=vref)
+    eta = eta_wall = None
+    if v.get("damping") == "viscoelastic":
+        # eta k^(-3/5) fixed keeps e(u), and k ~ t_c^(-5/2) at one reference speed
+        scale = (v["damping_contact_time"] / t_c) ** 1.5 if v.get("damping_contact_time") else 1.0
+        eta = v["damping_coefficient"] * scale
+        given = v.get("wall_damping_coefficient")
+        eta_wall = given * scale if given is not None else eta * WALL_DAMPING_RATIO
     return LammpsParams(
         contact_model=model, stiffness=k, contact_time=t_c, reference_speed=vref,
         timestep_fraction=v["timestep_fraction"], max_overlap_fraction=v["max_overlap_fraction"],
@@ -200,7 +224,8 @@ def params_from_table(decl: Table, table: Mapping, *, source: str = "<scene>") -
         settle_kinetic_energy=v["settle_kinetic_energy"], settle_check_interval=v["settle_check_interval"],
         restitution=v["restitution"], integrator=v.get("integrator", "nve"),
         neighbor_skin=v["neighbor_skin"], source=source, table=decl.name,
-        damping=v.get("damping", "coeff_restitution"), damping_coefficient=v.get("damping_coefficient"),
+        damping=v.get("damping", "coeff_restitution"), damping_coefficient=eta,
+        wall_damping_coefficient=eta_wall,
     )
 
 
@@ -214,6 +239,9 @@ def resolve_restitution(restitution_table: Mapping | None, params: LammpsParams)
     """
     src, t = params.source, params.table
     code = _CODE.get(t, t)
+    if params.damping == "viscoelastic":
+        # e(u) follows from eta_n0 and k (tapsuite calibrate measures it): no constant e is used
+        return float(params.restitution) if params.restitution is not None else math.nan
     law = None if restitution_table is None else restitution_table.get("law")
     if law == "constant":
         e = restitution_table.get("e")

@@ -130,7 +130,8 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
         raise ValueError(f"taps must be an integer >= 0, not {taps!r}")
     if not (math.isfinite(amplitude) and amplitude >= 0):
         raise ValueError(f"tap amplitude must be finite and >= 0, not {amplitude!r}")
-    if not 0.0 < restitution <= 1.0:
+    viscoelastic = params.damping == "viscoelastic"
+    if not viscoelastic and not 0.0 < restitution <= 1.0:
         raise ValueError(f"restitution must lie in (0, 1], not {restitution!r}")
     if not gravity > 0:
         raise ValueError(f"the LIGGGHTS leg needs gravity > 0, not {gravity!r}")
@@ -157,7 +158,20 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
     out.mkdir(parents=True, exist_ok=True)
     for p in [out / "taps.txt", *out.glob("tap_*.dump")]:
         p.unlink(missing_ok=True)
+    contact = {"viscoelastic": "0"}
+    if viscoelastic:
+        # hertz/stiffness's wall takes its gamman from a second atom type (the wall's eta_n0)
+        text = data_file.read_text()
+        if "\n1 atom types\n" not in text:
+            raise ValueError(f"LIGGGHTS data file {data_file}: the viscoelastic contact needs a one-type bed "
+                             "(its wall is atom type 2), and this file does not say '1 atom types'")
+        data_file = out / "bed-with-wall-type.data"
+        data_file.write_text(text.replace("\n1 atom types\n", "\n2 atom types\n", 1))
+        contact = {"viscoelastic": "1",
+                   "kn": repr(float(params.stiffness)), "gamman": repr(float(params.damping_coefficient)),
+                   "gamman_wall": repr(float(params.wall_damping_coefficient))}
     variables = {
+        **contact,
         "data_file": data_file, "out_dir": out.resolve(), "youngs_modulus": repr(youngs_modulus(params, poisson)),
         "poisson": repr(float(poisson)), "restitution": repr(float(restitution)), "gravity": repr(float(gravity)),
         "dt": repr(dt), "skin": repr(params.neighbor_skin),

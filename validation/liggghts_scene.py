@@ -83,6 +83,14 @@ LIGGGHTS_TABLE = register_table(Table("liggghts", required=False, engine="ligggh
     _shared("settle_check_interval"),
     _shared("restitution", doc="the constant e LIGGGHTS uses when `[restitution]` is not constant"),
     _shared("neighbor_skin"),
+    _shared("damping", doc="normal damping: `\"coeff_restitution\"`, one e at every speed (LIGGGHTS' `hertz` "
+                           "with coefficientRestitution); `\"viscoelastic\"`, e -> 1 as u -> 0 (LIGGGHTS' "
+                           "`hertz/stiffness`, whose damping gamma_n M* sqrt(R* delta) is LAMMPS's viscoelastic "
+                           "eta_n0 a m_eff: the same contact)"),
+    _shared("damping_coefficient", doc="eta_n0 (LIGGGHTS' gamman of hertz/stiffness), 1/(time distance), at "
+                                       "`damping_contact_time`"),
+    _shared("damping_contact_time"),
+    _shared("wall_damping_coefficient"),
     Key("poisson_ratio", "float", POISSON_RATIO, ge=0.0, lt=0.5,
         doc="Poisson's ratio of spheres and wall (frictionless: immaterial, E compensates it)"),
     Key("timeout", "float", TIMEOUT, gt=0.0,
