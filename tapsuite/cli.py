@@ -11,7 +11,7 @@
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
     tapsuite compare A.h5 B.h5 [C.h5 ...] -o DIR [--force] [-q]   # engine-vs-engine report(s) (validation.compare)
     tapsuite sweep SCENE -o DIR [--force|--resume] [-q]  # speed/accuracy sweep (validation.sweep)
-    tapsuite calibrate lammps SCENE -o DIR [--speeds U1,U2,...]   # e(u) of the DEM contact -> law.toml
+    tapsuite calibrate lammps SCENE -o DIR [--speeds U1,U2,...] [--elastic-below U]   # e(u) of the DEM contact -> law.toml
     tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
     tapsuite verify RESULTS.h5      # integrity (checksums) and completeness of a results file
@@ -259,6 +259,10 @@ def _parser() -> argparse.ArgumentParser:
     ca.add_argument("--speeds", type=_numbers("--speeds"), default=None,
                     help="impact speeds in sqrt(g a), increasing (default: 13 from 0.01 to twice the largest "
                          "amplitude, log-spaced)")
+    ca.add_argument("--elastic-below", type=float, default=None, metavar="U",
+                    help="write the table with e = 1 at and below impact speed U (sqrt(g a)) and the measured "
+                         "e(u) above it: the closest law an event-driven bed can run to rest (a viscoelastic "
+                         "e < 1 at every speed makes it collapse inelastically)")
     ca.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     ca.add_argument("-q", "--quiet", action="store_true", help="quiet: only the final line, warnings and errors")
 
@@ -592,7 +596,7 @@ def _cmd_calibrate(args, argv) -> int:
     log = _log(args.quiet)
     with StagedFolder(args.output, force=args.force, what="the calibration") as work:
         log(f"tapsuite: measuring e(u) of {args.scene}'s [lammps] contact into {args.output}")
-        doc = calibrate(scene, work, speeds=args.speeds)
+        doc = calibrate(scene, work, speeds=args.speeds, elastic_below=args.elastic_below)
     e = doc["restitution_table"]["e"]
     if doc["edmd_note"]:
         print(f"tapsuite: WARNING: {doc['edmd_note']}", file=sys.stderr)

@@ -121,3 +121,24 @@ def test_a_wall_coefficient_without_the_viscoelastic_damping_is_named(tmp_path, 
     (tmp_path / "s.toml").write_text(text)
     assert main(["scene", str(tmp_path / "s.toml")]) == 2
     assert "wall_damping_coefficient" in capsys.readouterr().err
+
+
+def test_elastic_below_writes_a_table_that_rises_to_one_and_is_not_flagged(tmp_path, capsys):
+    # the closest law an event-driven bed runs to rest: e = 1 at and below U, the measured
+    # viscoelastic e(u) above; the EDMD engine reads it back with e(U / 10) = 1 exactly
+    out = tmp_path / "cal"
+    assert main(["calibrate", "lammps", str(_viscoelastic_scene(tmp_path)), "-o", str(out),
+                 "--speeds", "0.01,0.03,0.3,8", "--elastic-below", "0.02", "-q"]) == 0
+    doc = json.loads((out / "calibration.json").read_text())
+    table = tomllib.loads((out / "law.toml").read_text())["restitution"]
+    assert table["u"][0] == 0.02 and table["e"][0] == 1.0 and table["u"][1:] == doc["curve"]["speeds"][1:]
+    assert table["e"][1:] == doc["curve"]["pair"][1:]
+    law = Restitution.from_mapping(table)
+    assert law.coefficient(0.002) == 1.0 and law.coefficient(8.0) == pytest.approx(doc["curve"]["pair"][-1])
+    assert doc["edmd_note"] == "" and "WARNING" not in capsys.readouterr().err
+
+
+def test_a_bad_elastic_below_is_named_before_any_collision(tmp_path, capsys):
+    assert main(["calibrate", "lammps", str(_viscoelastic_scene(tmp_path)), "-o", str(tmp_path / "c"),
+                 "--speeds", "0.01,0.3,8", "--elastic-below", "5"]) == 2
+    assert "--elastic-below" in capsys.readouterr().err and not (tmp_path / "c").exists()

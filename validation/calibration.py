@@ -264,11 +264,20 @@ class RestitutionCurve:
     def to_dict(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
 
-    def table(self) -> dict:
+    def table(self, elastic_below: float | None = None) -> dict:
         """The scene's ``[restitution]`` table of the pair e(u) (the EDMD engine has one law for
-        pairs and the wall; the wall's curve is reported beside it)."""
+        pairs and the wall; the wall's curve is reported beside it). With ``elastic_below`` = U:
+        e = 1 at U (and, the table being constant beyond its ends, below it), then the measured
+        points above U."""
         e = np.minimum(self.pair, 1.0)
-        return {"law": "table", "u": [float(u) for u in self.speeds], "e": [float(x) for x in e]}
+        u = self.speeds
+        if elastic_below is not None:
+            above = u > elastic_below
+            if not math.isfinite(elastic_below) or elastic_below <= 0 or above.sum() < 2:
+                raise ValueError(f"--elastic-below {elastic_below!r}: must be a positive speed below at least two "
+                                 f"of the measured speeds ({u[0]:g} to {u[-1]:g})")
+            u, e = np.concatenate([[elastic_below], u[above]]), np.concatenate([[1.0], e[above]])
+        return {"law": "table", "u": [float(x) for x in u], "e": [float(x) for x in e]}
 
 
 def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
@@ -300,7 +309,8 @@ def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
                             params.damping, params.damping_coefficient, params.wall_damping_coefficient)
 
 
-def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restitution | None = None) -> None:
+def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restitution | None = None,
+                           table: Restitution | None = None, table_label: str = "law.toml (EDMD)") -> None:
     import matplotlib  # optional heavy import: only the figure needs it
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
@@ -313,6 +323,9 @@ def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restituti
         uu = np.geomspace(u[0], u[-1], 200)
         ax.plot(uu, [edmd_law.coefficient(x) for x in uu], color="black", lw=1,
                 label=f"the scene's EDMD law ({edmd_law.law})")
+    if table is not None:
+        uu = np.geomspace(u[0], u[-1], 200)
+        ax.plot(uu, [table.coefficient(x) for x in uu], color="tab:red", lw=1.2, ls=":", label=table_label)
     ax.set_xscale("log")
     ax.set_xlabel(r"impact speed u  [$\sqrt{g a}$]")
     ax.set_ylabel("restitution e(u)  [1]")
@@ -326,15 +339,20 @@ def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restituti
     plt.close(fig)
 
 
-def calibrate(scene, outdir, *, speeds=None) -> dict:
+def calibrate(scene, outdir, *, speeds=None, elastic_below: float | None = None) -> dict:
     """The scene's DEM contact (``[lammps]``) measured into an e(u) table: ``outdir/law.toml``
-    (a ``[restitution]`` table the EDMD engine runs), ``calibration.json`` and ``calibration.png``."""
+    (a ``[restitution]`` table the EDMD engine runs), ``calibration.json`` and ``calibration.png``.
+    ``elastic_below``: see :meth:`RestitutionCurve.table` (checked before any collision runs)."""
     setup = lammps_setup(scene)
-    speeds = calibration_speeds(max(setup.amplitudes)) if speeds is None else speeds
+    speeds = calibration_speeds(max(setup.amplitudes)) if speeds is None else np.asarray(speeds, dtype=np.float64)
+    if elastic_below is not None and not (math.isfinite(elastic_below) and elastic_below > 0
+                                          and (speeds > elastic_below).sum() >= 2):
+        raise ValueError(f"--elastic-below {elastic_below!r}: must be a positive speed below at least two of the "
+                         f"measured speeds ({speeds[0]:g} to {speeds[-1]:g})")
     curve = restitution_curve(setup.params, setup.restitution, speeds)
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    table = curve.table()
+    table = curve.table(elastic_below)
     (out / "law.toml").write_text(
         f"# e(u) of {scene.source}'s [lammps] contact ({curve.contact_model}, damping {curve.damping}"
         + (f" eta_n0 = {curve.damping_coefficient:.6g}, wall {curve.wall_damping_coefficient:.6g}"
@@ -342,16 +360,22 @@ def calibrate(scene, outdir, *, speeds=None) -> dict:
            else f", requested e = {curve.restitution_requested:g}")
         + f", dt = {curve.timestep:.3g}), measured by head-on pair collisions\n"
         "# (tapsuite calibrate lammps; the wall's e(u) and each value's timestep error: calibration.json)\n"
+        + (f"# e = 1 at and below u = {elastic_below:g} (--elastic-below): the closest law an event-driven bed "
+           "runs to rest\n" if elastic_below is not None else "")
         + dump_toml({"restitution": table}))
-    low = float(curve.pair[0])
+    low = float(table["e"][0])
     edmd_note = ("" if low >= 1.0 - 1e-3 else
                  f"e = {low:.3g} at the slowest speed, and the table keeps it below: a law with e < 1 as u -> 0 "
                  "makes an event-driven bed collapse inelastically (infinitely many collisions in finite time, "
                  "docs/engine.md), so the EDMD engine can run this table only over a tap, not to a settled bed; "
-                 "the closest law both engines can run must reach e = 1 at low speed")
+                 "the closest law both engines can run must reach e = 1 at low speed (--elastic-below)")
     doc = {"scene": str(scene.source), "curve": curve.to_dict(), "restitution_table": table, "edmd_note": edmd_note,
+           "elastic_below": elastic_below,
            "wall_minus_pair_max": float(np.max(np.abs(curve.wall - curve.pair))),
            "timestep_error_max": float(max(curve.pair_err.max(), curve.wall_err.max()))}
     (out / "calibration.json").write_text(json.dumps(doc, indent=1) + "\n")
-    plot_restitution_curve(curve, out / "calibration.png", edmd_law=scene.make_restitution())
+    plot_restitution_curve(curve, out / "calibration.png", edmd_law=scene.make_restitution(),
+                           table=Restitution.from_mapping(table),
+                           table_label="law.toml (EDMD)" + (f", e = 1 below u = {elastic_below:g}"
+                                                            if elastic_below is not None else ""))
     return doc
