@@ -1,0 +1,104 @@
+"""What the reproduction study's runs cost, measured from its stores and run log.
+
+For each part of the study (``studies/reproduction/run.py``: N = 250 and the N = 1000 spot
+check) it reads, from the store, the units, taps and events done, and, from
+``studies/reproduction/logs/runs.jsonl``, the CPU seconds of every logged run (the
+workers' own, whatever else loaded the machine). Hence the study's measured settled taps
+and events per CPU second, the core-hours spent, and the core-hours still to go at that
+rate, beside the projection the study was sized with (docs/performance-ensemble.md).
+
+The in-process baseline: one replica of the same scene, ``--taps`` settled taps at its
+middle amplitude, run now; ``ratio`` is the study's taps per CPU second over the baseline's
+(near 1 when the study's taps cost what a fresh replica's do; the first taps of a replica,
+compacting from the loose prepared bed, cost more than its later ones).
+
+    .venv/bin/python benchmarks/bench_reproduction.py --json benchmarks/results/reproduction.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+
+from _common import ROOT, add_json_argument, dump, header, ratio, write_json
+
+from analysis.store import open_results  # noqa: E402
+from edmd.ensemble import run_unit  # noqa: E402
+from edmd.scene import Scene, replica_seed  # noqa: E402
+
+LOG = ROOT / "studies" / "reproduction" / "logs" / "runs.jsonl"
+#: The parts: scene, store, and the core-hours projected when the study was sized
+#: (studies/reproduction/README.md, docs/performance-ensemble.md).
+PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 17.0),
+         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.7)}
+
+
+def cpu() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def measured(part: str, log: list[dict]) -> dict:
+    scene, store, projected = PARTS[part]
+    path = ROOT / store
+    row = {"scene": scene, "store": store, "projected_core_hours": projected}
+    if not path.exists():
+        return {**row, "units": 0}
+    r = open_results(path)
+    total_units = len(r.amplitudes) * r.replicas
+    units = taps = events = 0
+    for a in r.amplitudes:
+        done = r.completed(a)
+        units += int(done.sum())
+        taps += int(done.sum()) * r.taps
+        events += int(r.events(a)[done, 1:].sum())
+    runs = [x for x in log if x["part"] == part]
+    logged_units = sum(x["after"]["units"] - x["before"]["units"] for x in runs)
+    logged_taps = sum(x["after"]["taps"] - x["before"]["taps"] for x in runs)
+    cpu_s = sum(x["cpu_seconds"] for x in runs)
+    rate = logged_taps / cpu_s if cpu_s > 0 and logged_taps > 0 else math.nan
+    per_unit = cpu_s / logged_units if logged_units else math.nan
+    return {**row, "units": units, "units_total": total_units, "taps": taps, "events": events,
+            "logged_runs": len(runs), "logged_units": logged_units, "logged_cpu_seconds": cpu_s,
+            "unlogged_units": units - logged_units,
+            "taps_per_cpu_second": rate, "events_per_cpu_second": events / taps * rate if taps else math.nan,
+            "core_hours_spent": cpu_s / 3600.0,
+            "core_hours_to_go": (total_units - units) * per_unit / 3600.0,
+            "core_hours_at_this_rate": total_units * per_unit / 3600.0}
+
+
+def baseline(part: str, taps: int) -> dict:
+    scene_path = PARTS[part][0]
+    base = Scene.load(ROOT / scene_path)
+    amps = base.tapping.amplitudes
+    a = sorted(amps)[len(amps) // 2]
+    scene = base.varied({"tapping": {"taps": taps, "amplitudes": [a]}, "ensemble": {"replicas": 1},
+                         "snapshots": None, "trajectory": None}, source=f"{scene_path} [bench]")
+    c0 = cpu()
+    res = run_unit(scene.to_toml(), a, 0, replica_seed(scene.ensemble.seed, 0))
+    c = cpu() - c0
+    return {"amplitude": a, "taps": taps, "cpu_seconds": c, "taps_per_cpu_second": taps / c,
+            "events_per_cpu_second": float(sum(res["events"][1:])) / c}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--taps", type=int, default=20, help="baseline taps (one replica, the middle amplitude)")
+    add_json_argument(ap, "reproduction")
+    args = ap.parse_args(argv)
+    log = [json.loads(x) for x in LOG.read_text().splitlines() if x.strip()] if LOG.exists() else []
+    doc = header("reproduction", log=str(LOG.relative_to(ROOT)), parts={})
+    for part in PARTS:
+        row = measured(part, log)
+        if row["units"]:
+            row["baseline"] = baseline(part, args.taps)
+            row["ratio"] = ratio(row.get("taps_per_cpu_second", math.nan), row["baseline"]["taps_per_cpu_second"])
+        doc["parts"][part] = row
+    print(dump(doc))
+    write_json(doc, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,75 @@
+"""Continue a reproduction store and log what it cost: ``python studies/reproduction/run.py n250``.
+
+Runs ``tapsuite run edmd SCENE -o STORE --workers W --resume`` (the store and scene of the
+named part, below) and appends one JSON line to ``logs/runs.jsonl``: when, the units and
+events in the store before and after, and the CPU seconds the run's processes used
+(``resource.getrusage(RUSAGE_CHILDREN)``: every worker, whatever else loads the machine).
+A SIGTERM or Ctrl-C is passed on to tapsuite, which stops after the units in flight and
+leaves a resumable store; the line is written either way. ``benchmarks/bench_reproduction.py``
+reads these lines beside the stores for the study's measured taps per CPU second.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from analysis.store import open_results
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+LOG = HERE / "logs" / "runs.jsonl"
+#: The study's parts: (scene, store), paths relative to the repository root.
+PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5"),
+         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5")}
+
+
+def store_state(path: Path) -> dict:
+    """Units completed, taps and events in the store (zeros when it does not exist yet)."""
+    if not path.exists():
+        return {"units": 0, "taps": 0, "events": 0}
+    r = open_results(path)
+    units = taps = events = 0
+    for a in r.amplitudes:
+        done = r.completed(a)
+        units += int(done.sum())
+        taps += int(done.sum()) * r.taps
+        events += int(r.events(a)[done, 1:].sum())
+    return {"units": units, "taps": taps, "events": events}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("part", choices=sorted(PARTS), help="which store to continue")
+    ap.add_argument("--workers", type=int, default=1)
+    args = ap.parse_args(argv)
+    scene, store = PARTS[args.part]
+    before = store_state(ROOT / store)
+    cmd = [str(Path(sys.executable).with_name("tapsuite")), "run", "edmd", scene, "-o", store,
+           "--workers", str(args.workers), "--resume"]
+    start = time.time()
+    proc = subprocess.Popen(cmd, cwd=ROOT)
+    forward = lambda sig, _frame: proc.send_signal(sig)  # noqa: E731 - tapsuite stops cleanly on it
+    signal.signal(signal.SIGTERM, forward)
+    signal.signal(signal.SIGINT, forward)
+    rc = proc.wait()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    after = store_state(ROOT / store)
+    line = {"part": args.part, "scene": scene, "store": store, "start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start)),
+            "wall_seconds": round(time.time() - start, 1), "cpu_seconds": round(usage.ru_utime + usage.ru_stime, 2),
+            "workers": args.workers, "returncode": rc, "before": before, "after": after}
+    LOG.parent.mkdir(parents=True, exist_ok=True)
+    with LOG.open("a") as f:
+        f.write(json.dumps(line) + "\n")
+    print(f"run.py: {after['units'] - before['units']} units in {line['cpu_seconds']:.0f} CPU s "
+          f"(logged in {LOG.relative_to(ROOT)})", file=sys.stderr)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
