@@ -155,3 +155,25 @@ def test_the_viscoelastic_wall_has_the_pairs_e(tmp_path):
     x, v = _read_dump(tmp_path / "w" / "tap_1.dump", 1)
     wall = math.sqrt(v[0, 2] ** 2 + 2.0 * (x[0, 2] - 0.5)) / math.sqrt(speed ** 2 + 2.0 * 0.02)
     assert wall == pytest.approx(_pair_restitution(tmp_path, p, speed), abs=2e-3)
+
+
+@needs_liggghts
+@pytest.mark.parametrize("speed", [0.01, 0.3, 10.0])
+def test_the_constant_e_contact_is_lammps_contact_to_rounding(tmp_path, speed):
+    # LAMMPS' hertz with damping coeff_restitution and LIGGGHTS' hertz with
+    # coefficientRestitution (E from k) are one force law: the same e, to 1e-10, from a
+    # settling rattle to the fastest tap, at the legs' own timestep (measured: 5e-11 at
+    # u = 0.01, below 1e-12 above); so two DEM stores of one scene differ only through chaos
+    from validation.calibration import lammps_collision
+    from validation.liggghts_engine import _read_dump, run_liggghts_taps
+
+    p = validate_lammps_table({"contact_time": 1e-2, "timestep_fraction": 0.05}, source="test")
+    gap = min(0.02, 2 * speed * p.contact_time_at(speed))
+    x = np.array([[1.0, 2.0, 5.0], [2.0 + gap, 2.0, 5.0]])
+    v = np.array([[speed / 2, 0.0, 0.0], [-speed / 2, 0.0, 0.0]])
+    data = write_data_file(tmp_path / "two.data", x, (6.0, 4.0), velocities=v)
+    run_liggghts_taps(data, 0.0, params=p, restitution=0.5, taps=1,
+                      interval=2 * gap / speed + 3 * p.contact_time_at(speed), workdir=tmp_path / "w")
+    _, v1 = _read_dump(tmp_path / "w" / "tap_1.dump", 2)
+    ref = lammps_collision("pair", stiffness=p.stiffness, restitution=0.5, speed=speed, timestep=p.timestep, gap=gap)
+    assert (v1[1, 0] - v1[0, 0]) / speed == pytest.approx(ref.restitution_measured, rel=1e-9)
