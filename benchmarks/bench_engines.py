@@ -11,6 +11,8 @@ enter; ``ratio`` is each engine's seconds per tap over EDMD's, measured in this 
 
     .venv/bin/python benchmarks/bench_engines.py                  # N = 250, 1000; 2 taps at A = 6
     .venv/bin/python benchmarks/bench_engines.py --n 250 --taps 1 # a quick look
+    .venv/bin/python benchmarks/bench_engines.py --n 250 --scene studies/same-physics/tc1e-2.toml \
+        --contact-times 1e-2,3e-3,1e-3 --json benchmarks/results/engines-contact-times.json
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ def cpu() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def bench(n: int, *, taps: int, amplitude: float, scene_path: str) -> dict:
+def bench(n: int, *, taps: int, amplitude: float, scene_path: str, contact_times=None) -> dict:
     base = Scene.load(scene_path)
     scene = base.varied({"system": {"n_particles": n}, "tapping": {"taps": taps, "amplitudes": [amplitude]},
                          "ensemble": {"replicas": 1}, "snapshots": None, "trajectory": None},
@@ -42,13 +44,23 @@ def bench(n: int, *, taps: int, amplitude: float, scene_path: str) -> dict:
     c0 = cpu()
     prepare_scene_bed(scene, seed)
     prep = cpu() - c0
-    engines = {"edmd": run_unit, "lammps": run_lammps_unit}
+    dem = {"lammps": run_lammps_unit}
     if shutil.which(os.environ.get("TAPSUITE_LIGGGHTS", "liggghts")):
-        engines["liggghts"] = run_liggghts_unit
+        dem["liggghts"] = run_liggghts_unit
+    # (label, unit, scene text): EDMD once; each DEM leg at the scene's contact, or at each
+    # of contact_times (the [lammps] table's contact_time varied; with damping_contact_time
+    # the viscoelastic law stays the same along the series)
+    engines = [("edmd", run_unit, text)]
+    for name, unit in dem.items():
+        if not contact_times:
+            engines.append((name, unit, text))
+        for tc in contact_times or ():
+            varied = scene.varied({"lammps": {"contact_time": tc}}, source=f"{scene.source} [t_c = {tc:g}]")
+            engines.append((f"{name} t_c={tc:g}", unit, varied.to_toml()))
     out = {"n_particles": n, "taps": taps, "amplitude": amplitude, "preparation_cpu": prep, "engines": {}}
-    for name, unit in engines.items():
+    for name, unit, unit_text in engines:
         c0, w0 = cpu(), time.perf_counter()
-        res = unit(text, amplitude, 0, seed)
+        res = unit(unit_text, amplitude, 0, seed)
         c, w = cpu() - c0, time.perf_counter() - w0
         row = {"cpu_per_tap": (c - prep) / taps, "wall_per_tap": (w - prep) / taps,
                "events_per_tap": float(sum(res["events"][1:])) / taps,
@@ -72,10 +84,14 @@ def main(argv=None) -> int:
     ap.add_argument("--amplitude", type=float, default=6.0)
     ap.add_argument("--scene", default="scenes/validation.toml",
                     help="the scene whose law, rule and [lammps] contact every engine runs")
+    ap.add_argument("--contact-times", type=lambda t: [float(x) for x in t.split(",")], default=None,
+                    metavar="T1,T2,...", help="run each DEM leg at these [lammps] contact times (default: the "
+                                              "scene's own)")
     add_json_argument(ap, "engines")
     args = ap.parse_args(argv)
-    doc = header("engines", scene=args.scene, runs=[bench(n, taps=args.taps, amplitude=args.amplitude,
-                                                          scene_path=args.scene) for n in args.n])
+    doc = header("engines", scene=args.scene, contact_times=args.contact_times,
+                 runs=[bench(n, taps=args.taps, amplitude=args.amplitude, scene_path=args.scene,
+                             contact_times=args.contact_times) for n in args.n])
     print(dump(doc))
     write_json(doc, args.json)
     return 0
