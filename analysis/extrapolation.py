@@ -17,14 +17,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 
 from .convergence import mean_se
 
 __all__ = ["PairedExtrapolation", "paired_extrapolation"]
 
-#: A residual of the line beyond this many standard errors says the line does not describe
-#: the series (the intercept is then a guess, and the report says so).
-LINE_SIGMA = 2.0
 
 
 @dataclass(frozen=True)
@@ -45,14 +43,13 @@ class PairedExtrapolation:
 
     @property
     def line_fits(self) -> bool | None:
-        """None with two points (a line always fits), else every residual within LINE_SIGMA."""
+        """None with two points (a line always fits), else every residual within the 97.5 %
+        Student-t bound (n - 1 degrees of freedom). With three points the residuals are one
+        contrast (their three t values are equal): this is then a test of curvature, with
+        little power at few replicas; not rejecting it does not show the series straight."""
         if not math.isfinite(self.worst_residual_sigma):
             return None
-        return self.worst_residual_sigma <= LINE_SIGMA
-
-    def agrees(self, sigma: float = 2.0) -> bool:
-        """|difference at x = 0| within ``sigma`` paired standard errors."""
-        return bool(abs(self.difference) <= sigma * self.difference_se)
+        return self.worst_residual_sigma <= float(stats.t.ppf(0.975, self.n - 1))
 
 
 def paired_extrapolation(x, y, reference=None) -> PairedExtrapolation:

@@ -109,7 +109,8 @@ def test_compare_reports_the_series_and_its_limit(tmp_path):
     for r in s["rows"]:
         assert abs(r["extrapolated"]) <= 3 * r["extrapolated_se"]
         assert r["extrapolated_se"] < 0.2 * abs(r["differences"][0])
-        assert r["line_fits"] is True and r["agrees"]
+        assert r["line_fits"] is True and r["judged"] == "t_c -> 0" and r["state"] == "consistent"
+        assert r["dropped"] == 0
     assert all(v["status"] == "holds" for v in s["verdicts"])
 
     summary = write_comparisons([ref] + dem, tmp_path / "cmp", tail=2)
@@ -132,7 +133,40 @@ def test_a_dem_leg_that_does_not_converge_fails(tmp_path):
            for k, tc in enumerate(TCS[:2])]
     (s,) = contact_time_series(ref, dem)
     assert all(v["status"] == "fails" for v in s["verdicts"])
-    assert all(not r["agrees"] and not r["stiffest_agrees"] for r in s["rows"])
+    assert all(r["state"] == "differs" for r in s["rows"])
+
+
+def test_noise_wider_than_the_resolution_is_cannot_tell_with_the_replicas_that_would_tell(tmp_path):
+    # the engines' measured spread (per-replica phi sd ~0.004, uncorrelated between engines
+    # after the first tap) at 10 replicas: a true 0.3 % offset is neither confirmed nor
+    # excluded, and the verdict must say so, with the size that would decide
+    rng = np.random.default_rng(21)
+    seeds = np.arange(10, dtype=np.uint64)
+    nv = 30 * math.pi / 6
+    phi = 0.5
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, {6.0: nv / (phi + rng.normal(0, 0.004, (10, 4)))}, seeds)
+    dem = [_store(tmp_path / f"l{k}.h5", "lammps", tc, {6.0: nv / (phi * 1.003 + rng.normal(0, 0.004, (10, 4)))},
+                  seeds) for k, tc in enumerate(TCS)]
+    (s,) = contact_time_series(ref, dem, tail=2)
+    r = next(x for x in s["rows"] if x["measure"] == "volume")
+    assert r["state"] == "unresolved" and r["replicas_to_resolve"] > 20
+    v = next(x for x in s["verdicts"] if "(V)" in x["claim"])
+    assert v["status"] == "cannot tell" and v["holds"] is None and "replicas would tell" in v["detail"]
+
+
+def test_the_window_is_the_series_common_taps(tmp_path):
+    # a 6-tap reference against 3-tap DEM stores: every store is averaged over taps 2-3; the
+    # reference's taps 4-6 (here far off) must not enter
+    seeds = np.arange(6, dtype=np.uint64)
+    ref_v = np.full((6, 7), 45.0)
+    ref_v[:, 4:] = 60.0
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, {6.0: ref_v}, seeds)
+    dem = [_store(tmp_path / f"l{k}.h5", "lammps", tc, {6.0: np.full((6, 4), 45.0) + 1e-3 * np.arange(6)[:, None]},
+                  seeds) for k, tc in enumerate(TCS[:2])]
+    (s,) = contact_time_series(ref, dem, tail=2)
+    r = next(x for x in s["rows"] if x["measure"] == "volume")
+    nv = 30 * math.pi / 6
+    assert r["phi_reference"] == pytest.approx(nv / 45.0, rel=1e-12)
 
 
 def test_one_contact_time_is_no_series(tmp_path):

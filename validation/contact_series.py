@@ -5,8 +5,17 @@ the same prepared beds (the same replica seeds), :func:`contact_time_series` fit
 amplitude and volume measure, the paired difference phi_DEM(t_c) - phi_ref with a straight
 line in t_c, replica by replica (:func:`analysis.extrapolation.paired_extrapolation`), and
 reports the difference at every t_c and at t_c -> 0 with its standard error, the slope, and
-whether a line describes the series. A line is the leading order: the soft contact's
-duration, which sets its departure from an instantaneous collision, is t_c itself.
+whether a line describes the series. A line is the assumed leading order (the soft
+contact's duration, which sets its departure from an instantaneous collision, is t_c
+itself); the static Hertz overlap under load goes as t_c^(5/3), so the line check matters.
+
+The verdict per amplitude and measure judges one pre-declared estimand: the t_c -> 0
+intercept when the line describes the series (its residual within the Student-t bound),
+else the stiffest contact's paired difference. Consistent: |d| <= t se (t the 97.5 %
+Student quantile, n - 1); resolved: t se <= RESOLUTION x phi (0.3 %). Holds when consistent
+and resolved at every amplitude; fails when inconsistent at any (a difference stands at any
+size); otherwise "cannot tell at this size", with the replicas that would resolve 0.3 %
+(n (t se / (0.3 % phi))^2). Fewer than MIN_PAIRS complete pairs: no row.
 
 The contact time of a store is its engine table's ``contact_time`` as the run stored it
 (``metadata[engine]``). Stores of one engine whose other contact settings differ (a
@@ -20,15 +29,19 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from analysis.convergence import replica_means
 from analysis.extrapolation import paired_extrapolation
 from analysis.render import format_value
 from analysis.store import open_results
 
-__all__ = ["contact_time", "contact_time_series", "series_markdown", "plot_series", "SIGMA"]
+__all__ = ["contact_time", "contact_time_series", "series_markdown", "plot_series", "RESOLUTION", "MIN_PAIRS"]
 
-SIGMA = 2.0   # the t_c -> 0 difference agrees within SIGMA paired standard errors
+#: the resolution the same-physics acceptance asks of a volume measure: 0.3 % of phi
+RESOLUTION = 3e-3
+#: a row needs this many replicas complete at every t_c and in the reference
+MIN_PAIRS = 3
 MEASURES = ("volume", "bulk_volume")
 _WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Engine-table keys that follow from the contact time (not a different contact).
@@ -43,9 +56,10 @@ def contact_time(results) -> float | None:
     return float(table["contact_time"])
 
 
-def _phi_tails(r, amplitude, measure, first):
+def _phi_tails(r, amplitude, measure, first, taps):
+    """Per replica the mean of phi over taps first..taps (the series' common window)."""
     v = r.volumes(amplitude) if measure == "volume" else r.bulk_volumes(amplitude)
-    v = v[:, :r.taps + 1]
+    v = v[:, :taps + 1]
     nv = r.n_particles * math.pi / 6.0
     return replica_means(nv / v, first, r.completed(amplitude))
 
@@ -91,30 +105,47 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
             for meas in MEASURES:
                 def aligned(r):
                     idx = {int(s): i for i, s in enumerate(r.seeds.tolist())}
-                    vals = _phi_tails(r, a, meas, first)
+                    vals = _phi_tails(r, a, meas, first, taps)
                     return np.array([vals[idx[s]] for s in seeds])
                 e = aligned(ref)
                 y = np.vstack([aligned(m[2]) for m in members])
-                try:
-                    fit = paired_extrapolation(tcs, y, e)
-                except ValueError:
-                    continue                                  # fewer than two complete pairs yet
-                phi_ref = float(np.nanmean(e))
-                rows.append({
-                    "amplitude": a, "measure": meas, "n": fit.n, "phi_reference": phi_ref,
-                    "differences": list(fit.differences), "differences_se": list(fit.differences_se),
-                    "extrapolated": fit.difference, "extrapolated_se": fit.difference_se,
-                    "relative": fit.difference / phi_ref, "relative_se": fit.difference_se / phi_ref,
-                    "slope": fit.slope, "slope_se": fit.slope_se,
-                    "worst_residual_sigma": fit.worst_residual_sigma, "line_fits": fit.line_fits,
-                    "agrees": fit.agrees(SIGMA),
-                    "stiffest_agrees": bool(abs(fit.differences[-1]) <= SIGMA * fit.differences_se[-1]),
-                })
+                ok = np.all(np.isfinite(y), axis=0) & np.isfinite(e)
+                if ok.sum() < MIN_PAIRS:
+                    continue                                  # too few complete pairs yet
+                fit = paired_extrapolation(tcs, y, e)
+                rows.append(_row(a, meas, fit, float(e[ok].mean()), dropped=len(seeds) - int(ok.sum())))
         out.append({"engine": engine, "contact_times": tcs, "paths": [str(m[1]) for m in members],
                     "reference": str(reference), "reference_engine": ref.engine,
                     "differing_settings": differing, "tail_taps": t, "paired_seeds": len(seeds),
                     "rows": rows, "verdicts": _verdicts(engine, ref.engine, rows)})
     return out
+
+
+def _judge(d: float, se: float, n: int, phi: float) -> tuple[str, int | None]:
+    """("consistent" | "differs" | "unresolved", replicas that would resolve RESOLUTION)."""
+    t = float(stats.t.ppf(0.975, n - 1))
+    if abs(d) > t * se:
+        return "differs", None
+    tol = RESOLUTION * abs(phi)
+    if t * se <= tol:
+        return "consistent", None
+    return "unresolved", math.ceil(n * (t * se / tol) ** 2)
+
+
+def _row(a, meas, fit, phi_ref: float, *, dropped: int) -> dict:
+    t = float(stats.t.ppf(0.975, fit.n - 1))
+    line = fit.line_fits is not False and not (math.isfinite(fit.worst_residual_sigma)
+                                                and fit.worst_residual_sigma > t)
+    d, se = ((fit.difference, fit.difference_se) if line else (fit.differences[-1], fit.differences_se[-1]))
+    state, need = _judge(d, se, fit.n, phi_ref)
+    return {"amplitude": a, "measure": meas, "n": fit.n, "dropped": dropped, "phi_reference": phi_ref,
+            "differences": list(fit.differences), "differences_se": list(fit.differences_se),
+            "extrapolated": fit.difference, "extrapolated_se": fit.difference_se,
+            "relative": fit.difference / phi_ref, "relative_se": fit.difference_se / phi_ref,
+            "slope": fit.slope, "slope_se": fit.slope_se, "t_quantile": t,
+            "worst_residual_sigma": fit.worst_residual_sigma, "line_fits": line,
+            "judged": "t_c -> 0" if line else "stiffest t_c", "judged_difference": d, "judged_se": se,
+            "state": state, "replicas_to_resolve": need}
 
 
 def _verdicts(engine, ref_engine, rows):
@@ -123,19 +154,25 @@ def _verdicts(engine, ref_engine, rows):
         rs = [r for r in rows if r["measure"] == meas]
         if not rs:
             continue
-        off = [r["amplitude"] for r in rs if not r["agrees"]]
-        stiff_off = [r["amplitude"] for r in rs if not r["stiffest_agrees"]]
-        bent = [r["amplitude"] for r in rs if r["line_fits"] is False]
-        both = [r["amplitude"] for r in rs if not r["agrees"] and not r["stiffest_agrees"]]
-        detail = ("t_c -> 0: " + ("within" if not off else "beyond") + f" {SIGMA:g} σ"
-                  + ("" if not off else " at A = " + ", ".join(f"{a:g}" for a in off))
-                  + "; stiffest t_c: " + ("within" if not stiff_off else "beyond") + f" {SIGMA:g} σ"
-                  + ("" if not stiff_off else " at A = " + ", ".join(f"{a:g}" for a in stiff_off))
-                  + ("" if not bent else "; the line does not describe the series at A = "
-                     + ", ".join(f"{a:g}" for a in bent)))
-        verdicts.append({"claim": f"{engine} at its stiffest contact or extrapolated to t_c -> 0 agrees with "
-                                  f"{ref_engine} within {SIGMA:g} σ of the paired difference ({_WORD[meas]})",
-                         "status": "fails" if both else "holds", "holds": not both, "detail": detail})
+        def at(state):
+            return [r for r in rs if r["state"] == state]
+        differs, unresolved = at("differs"), at("unresolved")
+        judged = sorted({r["judged"] for r in rs})
+        parts = [f"judged: {', '.join(judged)}"]
+        if differs:
+            parts.append("differs at " + ", ".join(
+                f"A = {r['amplitude']:g} ({100 * r['judged_difference'] / r['phi_reference']:+.2f} ± "
+                f"{100 * r['judged_se'] / r['phi_reference']:.2f} %)" for r in differs))
+        if unresolved:
+            parts.append("consistent but not resolved to 0.3 % at " + ", ".join(
+                f"A = {r['amplitude']:g} (t se = {100 * r['t_quantile'] * r['judged_se'] / r['phi_reference']:.2f} %; "
+                f"~{r['replicas_to_resolve']} replicas would tell)" for r in unresolved))
+        status = "fails" if differs else ("cannot tell" if unresolved else "holds")
+        verdicts.append({"claim": f"{engine} at t_c -> 0 (or its stiffest contact where a line does not describe "
+                                  f"the series) agrees with {ref_engine} within the paired error, resolved to "
+                                  f"0.3 % ({_WORD[meas]})",
+                         "status": status, "holds": None if status == "cannot tell" else status == "holds",
+                         "detail": "; ".join(parts)})
     return verdicts
 
 
@@ -148,7 +185,9 @@ def series_markdown(series: list[dict]) -> list[str]:
                   f"Paired replicas: {s['paired_seeds']} seeds in every store; per replica the mean of φ over "
                   f"the last {s['tail_taps']} taps. Δφ = φ_{s['engine']} − φ_{s['reference_engine']} (paired "
                   "mean ± standard error); the t_c -> 0 value is the intercept of a line in t_c fitted "
-                  "replica by replica; 'line' gives the largest residual of that line in standard errors.", ""]
+                  "replica by replica; 'line' gives the largest residual of that line in standard errors. "
+                  "The verdict judges the intercept where the line fits, else the stiffest t_c: agrees when "
+                  "|Δφ| <= t se and t se <= 0.3 % of φ (t: Student, 97.5 %).", ""]
         if s["differing_settings"]:
             lines.append("Settings that differ along the series besides t_c: "
                          + "; ".join(f"{k} = {v}" for k, v in s["differing_settings"].items()) + ".")
@@ -158,9 +197,10 @@ def series_markdown(series: list[dict]) -> list[str]:
         lines += [head, "|" + "---|" * (7 + len(tcs))]
         for r in s["rows"]:
             cells = [format_value(d, e) for d, e in zip(r["differences"], r["differences_se"])]
-            line = ("—" if r["line_fits"] is None else
+            line = ("—" if not math.isfinite(r["worst_residual_sigma"]) else
                     f"{r['worst_residual_sigma']:.2g} σ" + ("" if r["line_fits"] else " (bent)"))
-            verdict = "agrees" if (r["agrees"] or r["stiffest_agrees"]) else "DIFFERS"
+            verdict = {"consistent": "agrees", "differs": "DIFFERS",
+                       "unresolved": f"cannot tell (~{r['replicas_to_resolve']} replicas)"}[r["state"]]
             lines.append(f"| {r['amplitude']:g} | {_WORD[r['measure']]} | {r['n']} | " + " | ".join(cells)
                          + f" | {format_value(r['extrapolated'], r['extrapolated_se'])} | "
                          f"{format_value(100 * r['relative'], 100 * r['relative_se'])} % | {line} | {verdict} |")
