@@ -7,12 +7,14 @@ workers' own, whatever else loaded the machine). Hence the study's measured sett
 and events per CPU second, the core-hours spent, and the core-hours still to go at that
 rate, beside the projection the study was sized with (docs/performance-ensemble.md).
 
-The in-process baseline: one replica of the same scene, ``--taps`` settled taps at its
-middle amplitude, run now; ``ratio`` is the study's taps per CPU second over the baseline's
+The in-process baseline (``--baseline``): one replica of the same scene, ``--taps`` settled
+taps at its middle amplitude, run now; ``ratio`` is the study's taps per CPU second over the baseline's
 (near 1 when the study's taps cost what a fresh replica's do; the first taps of a replica,
 compacting from the loose prepared bed, cost more than its later ones).
 
-    .venv/bin/python benchmarks/bench_reproduction.py --json benchmarks/results/reproduction.json
+    .venv/bin/python benchmarks/bench_reproduction.py --baseline --json benchmarks/results/reproduction.json
+    (an interrupted run's units in flight are lost and their CPU counted: the rate is a lower
+    bound by up to one unit per interrupted run; interrupted_runs counts them)
 """
 from __future__ import annotations
 
@@ -53,14 +55,16 @@ def measured(part: str, log: list[dict]) -> dict:
         units += int(done.sum())
         taps += int(done.sum()) * r.taps
         events += int(r.events(a)[done, 1:].sum())
-    runs = [x for x in log if x["part"] == part]
+    # the runs of this store (a store recreated with --force is another: its creation time differs)
+    runs = [x for x in log if x["part"] == part and x["after"].get("created") == str(r.created)]
     logged_units = sum(x["after"]["units"] - x["before"]["units"] for x in runs)
     logged_taps = sum(x["after"]["taps"] - x["before"]["taps"] for x in runs)
     cpu_s = sum(x["cpu_seconds"] for x in runs)
     rate = logged_taps / cpu_s if cpu_s > 0 and logged_taps > 0 else math.nan
     per_unit = cpu_s / logged_units if logged_units else math.nan
     return {**row, "units": units, "units_total": total_units, "taps": taps, "events": events,
-            "logged_runs": len(runs), "logged_units": logged_units, "logged_cpu_seconds": cpu_s,
+            "logged_runs": len(runs), "interrupted_runs": sum(x["returncode"] != 0 for x in runs),
+            "logged_units": logged_units, "logged_cpu_seconds": cpu_s,
             "unlogged_units": units - logged_units,
             "taps_per_cpu_second": rate, "events_per_cpu_second": events / taps * rate if taps else math.nan,
             "core_hours_spent": cpu_s / 3600.0,
@@ -84,6 +88,9 @@ def baseline(part: str, taps: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", action="store_true",
+                    help="also run the in-process baseline (one replica, --taps settled taps, per part: minutes "
+                         "at N = 1000) and report the study's rate against it")
     ap.add_argument("--taps", type=int, default=20, help="baseline taps (one replica, the middle amplitude)")
     add_json_argument(ap, "reproduction")
     args = ap.parse_args(argv)
@@ -91,7 +98,7 @@ def main(argv=None) -> int:
     doc = header("reproduction", log=str(LOG.relative_to(ROOT)), parts={})
     for part in PARTS:
         row = measured(part, log)
-        if row["units"]:
+        if row["units"] and args.baseline:
             row["baseline"] = baseline(part, args.taps)
             row["ratio"] = ratio(row.get("taps_per_cpu_second", math.nan), row["baseline"]["taps_per_cpu_second"])
         doc["parts"][part] = row

@@ -4,9 +4,12 @@ Runs ``tapsuite run edmd SCENE -o STORE --workers W --resume`` (the store and sc
 named part, below) and appends one JSON line to ``logs/runs.jsonl``: when, the units and
 events in the store before and after, and the CPU seconds the run's processes used
 (``resource.getrusage(RUSAGE_CHILDREN)``: every worker, whatever else loads the machine).
-A SIGTERM or Ctrl-C is passed on to tapsuite, which stops after the units in flight and
-leaves a resumable store; the line is written either way. ``benchmarks/bench_reproduction.py``
-reads these lines beside the stores for the study's measured taps per CPU second.
+A SIGTERM is passed on to tapsuite (a Ctrl-C reaches it from the terminal itself), which
+stops at once: the finished units are safe in the store, the units in flight are lost and
+their CPU is logged with the run (so a rate from interrupted runs is low by up to one unit
+per run per worker). The line is written either way, also when the store cannot be read.
+``benchmarks/bench_reproduction.py`` reads these lines beside the stores for the study's
+measured taps per CPU second.
 """
 from __future__ import annotations
 
@@ -30,17 +33,22 @@ PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5"),
 
 
 def store_state(path: Path) -> dict:
-    """Units completed, taps and events in the store (zeros when it does not exist yet)."""
+    """Units completed, taps and events in the store, and its creation time (which names the
+    store: a store recreated with --force is another); zeros when it does not exist yet, and
+    the error when it cannot be read."""
     if not path.exists():
-        return {"units": 0, "taps": 0, "events": 0}
-    r = open_results(path)
+        return {"units": 0, "taps": 0, "events": 0, "created": None}
+    try:
+        r = open_results(path)
+    except Exception as exc:  # noqa: BLE001 - the log line must be written whatever the store says
+        return {"units": 0, "taps": 0, "events": 0, "created": None, "error": f"{type(exc).__name__}: {exc}"}
     units = taps = events = 0
     for a in r.amplitudes:
         done = r.completed(a)
         units += int(done.sum())
         taps += int(done.sum()) * r.taps
         events += int(r.events(a)[done, 1:].sum())
-    return {"units": units, "taps": taps, "events": events}
+    return {"units": units, "taps": taps, "events": events, "created": str(r.created)}
 
 
 def main(argv=None) -> int:
@@ -52,11 +60,18 @@ def main(argv=None) -> int:
     before = store_state(ROOT / store)
     cmd = [str(Path(sys.executable).with_name("tapsuite")), "run", "edmd", scene, "-o", store,
            "--workers", str(args.workers), "--resume"]
+    proc = None
+
+    def forward(sig, _frame):
+        if proc is not None:
+            proc.send_signal(sig)
+
+    # before the child starts, so that no signal finds run.py without its log line; SIGINT is
+    # not forwarded (the terminal sends it to the child too) but must not kill run.py either
+    signal.signal(signal.SIGTERM, forward)
+    signal.signal(signal.SIGINT, lambda *_: None)
     start = time.time()
     proc = subprocess.Popen(cmd, cwd=ROOT)
-    forward = lambda sig, _frame: proc.send_signal(sig)  # noqa: E731 - tapsuite stops cleanly on it
-    signal.signal(signal.SIGTERM, forward)
-    signal.signal(signal.SIGINT, forward)
     rc = proc.wait()
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     after = store_state(ROOT / store)
@@ -68,7 +83,7 @@ def main(argv=None) -> int:
         f.write(json.dumps(line) + "\n")
     print(f"run.py: {after['units'] - before['units']} units in {line['cpu_seconds']:.0f} CPU s "
           f"(logged in {LOG.relative_to(ROOT)})", file=sys.stderr)
-    return rc
+    return rc if rc >= 0 else 128 - rc      # killed by signal -rc: the shell's convention
 
 
 if __name__ == "__main__":
