@@ -399,11 +399,11 @@ class EngineComparison:
         for key, lab in (("_a", la), ("_b", lb)):
             ax1.plot(st[key].r, st[key].g, label=lab)
             ax2.plot(st[key].phi, st[key].z, label=lab)
-        ax1.set_xlabel("r / a")
-        ax1.set_ylabel("g(r)")
+        ax1.set_xlabel("r / a (dimensionless)")
+        ax1.set_ylabel("g(r) (dimensionless)")
         ax1.set_title(f"A = {amplitude:g}")
-        ax2.set_xlabel(r"$\phi(z)$")
-        ax2.set_ylabel("z / a")
+        ax2.set_xlabel(r"$\phi(z)$ (dimensionless)")
+        ax2.set_ylabel("z / a (dimensionless)")
         ax1.legend()
         fig.tight_layout()
         return fig
@@ -424,7 +424,8 @@ class EngineComparison:
             ax.hist(fa, bins=bins, alpha=0.55, density=True, label=la)
             ax.hist(fb, bins=bins, alpha=0.55, density=True, label=lb)
             ax.set_title(f"A = {a:g}")
-            ax.set_xlabel("V" if measure == "volume" else "bulk V")
+            ax.set_xlabel(("V" if measure == "volume" else "bulk V") + r" ($a^3$)")
+        axes[0][0].set_ylabel(r"probability density ($a^{-3}$)")
         axes[0][0].legend()
         fig.tight_layout()
         return fig
@@ -440,8 +441,9 @@ class EngineComparison:
         for key, lab, dx in (("a", self.results["a"]["label"], -0.03), ("b", self.results["b"]["label"], 0.03)):
             ax.errorbar(x + dx, [r[f"mean_phi_{key}"] for r in rs], yerr=[r[f"se_phi_{key}"] for r in rs],
                         marker="o", capsize=3, label=lab)
-        ax.set_xlabel("A")
-        ax.set_ylabel(r"$\langle\phi\rangle$" if measure == "volume" else r"$\langle\phi\rangle$ (bulk)")
+        ax.set_xlabel(r"tap amplitude A (dimensionless: tap speed / $\sqrt{g a}$)")
+        ax.set_ylabel((r"$\langle\phi\rangle$" if measure == "volume" else r"$\langle\phi\rangle$ (bulk)")
+                      + " (dimensionless)")
         ax.legend()
         fig.tight_layout()
         return fig
