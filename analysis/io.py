@@ -27,7 +27,8 @@ import numpy as np
 from analysis.store import StoreError, open_results
 from analysis.resources import ResourceError, check_memory
 
-__all__ = ["VolumeData", "load_volumes", "DataError", "MEASURES", "settling_counts", "unsettled_warnings"]
+__all__ = ["VolumeData", "load_volumes", "DataError", "MEASURES", "settling_counts", "unsettled_warnings",
+           "ensemble_progress"]
 
 MEASURES = ("volume", "bulk_volume")
 
@@ -158,6 +159,20 @@ def settling_counts(r) -> dict:
             ok = r.extra(a, "settled")[r.completed(a)]
             settling[a] = {"measured": int(ok.size), "unsettled": int(np.count_nonzero(ok == 0))}
     return settling
+
+
+def ensemble_progress(r) -> dict:
+    """How far an open results store's ensemble is: ``units`` completed of ``units_total``
+    (amplitudes x replicas), their ``taps`` and ``events`` (engine events or timesteps, tap 0
+    excluded: the prepared bed), and the store's ``created`` time (which names it: a store
+    recreated with --force is another)."""
+    units = events = 0
+    for a in r.amplitudes:
+        done = r.completed(a)
+        units += int(done.sum())
+        events += int(r.events(a)[done, 1:].sum())
+    return {"units": units, "units_total": len(r.amplitudes) * r.replicas, "taps": units * r.taps,
+            "events": events, "created": str(r.created)}
 
 
 def unsettled_warnings(settling: dict, who: str = "") -> list[str]:

@@ -19,21 +19,23 @@ compacting from the loose prepared bed, cost more than its later ones).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
 
 from _common import ROOT, add_json_argument, dump, header, ratio, write_json
 
+from analysis.io import ensemble_progress  # noqa: E402
 from analysis.store import open_results  # noqa: E402
 from edmd.ensemble import run_unit  # noqa: E402
 from edmd.scene import Scene, replica_seed  # noqa: E402
 
-LOG = ROOT / "studies" / "reproduction" / "logs" / "runs.jsonl"
-#: The parts: scene, store, and the core-hours projected when the study was sized
-#: (studies/reproduction/README.md, docs/performance-ensemble.md).
-PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 17.0),
-         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.7)}
+# the study's own list of parts and its log (studies/reproduction/run.py), read from there
+_spec = importlib.util.spec_from_file_location("reproduction_run", ROOT / "studies" / "reproduction" / "run.py")
+_run = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_run)
+LOG, PARTS = _run.LOG, _run.PARTS
 
 
 def cpu() -> float:
@@ -48,15 +50,10 @@ def measured(part: str, log: list[dict]) -> dict:
     if not path.exists():
         return {**row, "units": 0}
     r = open_results(path)
-    total_units = len(r.amplitudes) * r.replicas
-    units = taps = events = 0
-    for a in r.amplitudes:
-        done = r.completed(a)
-        units += int(done.sum())
-        taps += int(done.sum()) * r.taps
-        events += int(r.events(a)[done, 1:].sum())
+    prog = ensemble_progress(r)
+    units, total_units, taps, events = prog["units"], prog["units_total"], prog["taps"], prog["events"]
     # the runs of this store (a store recreated with --force is another: its creation time differs)
-    runs = [x for x in log if x["part"] == part and x["after"].get("created") == str(r.created)]
+    runs = [x for x in log if x["part"] == part and x["after"].get("created") == prog["created"]]
     logged_units = sum(x["after"]["units"] - x["before"]["units"] for x in runs)
     logged_taps = sum(x["after"]["taps"] - x["before"]["taps"] for x in runs)
     cpu_s = sum(x["cpu_seconds"] for x in runs)

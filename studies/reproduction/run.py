@@ -22,14 +22,16 @@ import sys
 import time
 from pathlib import Path
 
+from analysis.io import ensemble_progress
 from analysis.store import open_results
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 LOG = HERE / "logs" / "runs.jsonl"
-#: The study's parts: (scene, store), paths relative to the repository root.
-PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5"),
-         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5")}
+#: The study's parts: (scene, store, the core-hours projected when the study was sized:
+#: README.md, docs/performance-ensemble.md), paths relative to the repository root.
+PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 17.0),
+         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.7)}
 
 
 def store_state(path: Path) -> dict:
@@ -42,13 +44,7 @@ def store_state(path: Path) -> dict:
         r = open_results(path)
     except Exception as exc:  # noqa: BLE001 - the log line must be written whatever the store says
         return {"units": 0, "taps": 0, "events": 0, "created": None, "error": f"{type(exc).__name__}: {exc}"}
-    units = taps = events = 0
-    for a in r.amplitudes:
-        done = r.completed(a)
-        units += int(done.sum())
-        taps += int(done.sum()) * r.taps
-        events += int(r.events(a)[done, 1:].sum())
-    return {"units": units, "taps": taps, "events": events, "created": str(r.created)}
+    return ensemble_progress(r)
 
 
 def main(argv=None) -> int:
@@ -56,7 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument("part", choices=sorted(PARTS), help="which store to continue")
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args(argv)
-    scene, store = PARTS[args.part]
+    scene, store, _ = PARTS[args.part]
     before = store_state(ROOT / store)
     cmd = [str(Path(sys.executable).with_name("tapsuite")), "run", "edmd", scene, "-o", store,
            "--workers", str(args.workers), "--resume"]
