@@ -151,13 +151,24 @@ def _load_store(p: Path, measure: str) -> VolumeData:
 
 
 def settling_counts(r) -> dict:
-    """{A: {"measured": n, "unsettled": k}} of an open results store whose settling rule records
-    each measurement's settled flag (the completed replicas' measurements); else {}."""
+    """{A: {"measured": n, "unsettled": k}} of an open results store, from the completed
+    replicas' measurements: the settled flag the EDMD settling rule records per tap; for a
+    soft-sphere leg that ends each interval at rest (its engine table in the metadata says
+    ``settle = "kinetic_energy"``), a tap whose kinetic energy per sphere is still at or above
+    the table's ``settle_kinetic_energy`` reached the interval cap unsettled (the prepared bed,
+    tap 0, is not a measurement of the leg's). {} when the store records neither."""
     settling = {}
     if "settled" in r.extra_names:
         for a in r.amplitudes:
             ok = r.extra(a, "settled")[r.completed(a)]
             settling[a] = {"measured": int(ok.size), "unsettled": int(np.count_nonzero(ok == 0))}
+        return settling
+    table = (r.metadata or {}).get(r.engine)
+    if isinstance(table, dict) and table.get("settle") == "kinetic_energy" and table.get("settle_kinetic_energy"):
+        bound = float(table["settle_kinetic_energy"])
+        for a in r.amplitudes:
+            ke = r.kinetic_energy(a)[r.completed(a), 1:] / r.n_particles
+            settling[a] = {"measured": int(ke.size), "unsettled": int(np.count_nonzero(~(ke < bound)))}
     return settling
 
 

@@ -103,3 +103,24 @@ def test_scene_burn_in_is_read_from_the_store(tmp_path):
     assert load_volumes(p).trajectory_burn_in == 7
     _store(tmp_path / "r.h5")  # scene text "x = 1": no [trajectory] table
     assert load_volumes(tmp_path / "r.h5").trajectory_burn_in is None
+
+
+def test_a_dem_tap_that_hit_the_cap_is_counted_unsettled(tmp_path):
+    # a soft-sphere leg ends each interval once the kinetic energy per sphere falls below its
+    # table's settle_kinetic_energy; a tap still above it was measured at the cap, and the
+    # store's kinetic energy says so even without a settled flag (tap 0, the prepared bed,
+    # is not the leg's measurement)
+    from analysis.io import settling_counts, unsettled_warnings
+    from analysis.store import open_results
+
+    n = 10
+    meta = {"lammps": {"settle": "kinetic_energy", "settle_kinetic_energy": 1e-8}}
+    with ResultsStore.create(tmp_path / "l.h5", scene_text="# t\n", engine="lammps", engine_version="0",
+                             amplitudes=[6.0], replicas=2, taps=3, seeds=np.arange(2, dtype=np.uint64),
+                             n_particles=n, box_lengths=(4.0, 4.0), metadata=meta) as st:
+        for r, ke in enumerate(([1.0, 5e-9 * n, 2e-8 * n, 9e-9 * n], [1.0, 1e-9 * n, 1e-9 * n, 1e-8 * n])):
+            st.write_replica(6.0, r, volumes=np.full(4, 40.0), bulk_volumes=np.full(4, 36.0),
+                             kinetic_energy=np.array(ke), events=np.zeros(4, np.int64))
+    counts = settling_counts(open_results(tmp_path / "l.h5"))
+    assert counts == {6.0: {"measured": 6, "unsettled": 2}}      # 2e-8 above, 1e-8 at the bound
+    assert "2 of 6 measurements" in unsettled_warnings(counts, "lammps")[0]
