@@ -15,6 +15,10 @@ Keys (all optional except one of ``contact_time`` / ``stiffness``)::
     settle_check_interval = 0.5    # time between settle checks, sqrt(a/g)
     restitution = 0.8              # constant e LIGGGHTS uses when [restitution] is not constant
     neighbor_skin = 0.3            # neighbour-list skin, a
+    damping = "coeff_restitution"  # or "viscoelastic": LIGGGHTS' hertz/stiffness, LAMMPS' viscoelastic contact
+    damping_coefficient = 3000.0   # eta_n0 (gamman), with viscoelastic
+    damping_contact_time = 1e-2    # the contact time eta_n0 holds at (scaled to contact_time: one e(u))
+    wall_damping_coefficient = ... # the wall's eta_n0 (default eta_n0 2^(-4/5): the pairs' e(u))
     poisson_ratio = 0.3            # of spheres and wall (immaterial without friction)
     timeout = 3600.0               # seconds one replica's liggghts process may take
 
