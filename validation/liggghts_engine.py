@@ -7,7 +7,10 @@ output files are read back. The physics is the LAMMPS leg's (``validation.lammps
 * the same prepared bed (the data file that ``export_bed`` writes), tap 0 as read;
 * frictionless Hertz spheres and wall with one constant restitution e; LIGGGHTS' Young's
   modulus is converted from the scene's LAMMPS stiffness k (:func:`youngs_modulus`), so the
-  elastic contact, hence the contact time and the timestep guard, is the same;
+  elastic contact, hence the contact time and the timestep guard, is the same; or, with
+  ``damping = "viscoelastic"``, ``hertz/stiffness`` with kn = k and gamman = eta_n0, which is
+  LAMMPS' viscoelastic Hertz contact (the bed's data file gains a second atom type, the
+  wall's, whose gamman is the wall's eta_n0);
 * each tap adds A sqrt(g a) (``edmd.simulation.tap_velocity``) to v_z of every sphere with
   centre z < ``layer_height``; the interval runs whole, or (``settle = "kinetic_energy"``)
   until KE per sphere falls below the threshold, checked every ``settle_check_interval``;
