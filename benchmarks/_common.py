@@ -30,7 +30,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 __all__ = ["ROOT", "RESULTS", "Timing", "timed", "ratio", "header", "add_json_argument", "write_json",
-           "dump"]
+           "dump", "cpu_with_children"]
 
 
 @dataclass
@@ -51,6 +51,13 @@ def timed() -> Iterator[Timing]:
         yield t
     finally:
         t.cpu, t.wall = time.process_time() - c0, time.perf_counter() - w0
+
+
+def cpu_with_children() -> float:
+    """This process's CPU seconds plus those of its finished children (a LIGGGHTS subprocess,
+    a pool's workers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def ratio(value: float, baseline: float) -> float:

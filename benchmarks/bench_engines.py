@@ -21,18 +21,12 @@ import os
 import shutil
 import time
 
-from _common import add_json_argument, dump, header, ratio, write_json
+from _common import cpu_with_children as cpu, add_json_argument, dump, header, ratio, write_json
 
 from edmd.ensemble import prepare_scene_bed, run_unit  # noqa: E402
 from edmd.scene import Scene, replica_seed  # noqa: E402
 from validation.lammps_adapter import run_lammps_unit  # noqa: E402
 from validation.liggghts_adapter import run_liggghts_unit  # noqa: E402
-
-
-def cpu() -> float:
-    """This process's CPU seconds plus those of its finished children."""
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
 
 
 def bench(n: int, *, taps: int, amplitude: float, scene_path: str, contact_times=None) -> dict:

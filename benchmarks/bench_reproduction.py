@@ -22,9 +22,8 @@ import argparse
 import importlib.util
 import json
 import math
-import os
 
-from _common import ROOT, add_json_argument, dump, header, ratio, write_json
+from _common import cpu_with_children as cpu, ROOT, add_json_argument, dump, header, ratio, write_json
 
 from analysis.io import ensemble_progress  # noqa: E402
 from analysis.store import open_results  # noqa: E402
@@ -36,11 +35,6 @@ _spec = importlib.util.spec_from_file_location("reproduction_run", ROOT / "studi
 _run = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_run)
 LOG, PARTS = _run.LOG, _run.PARTS
-
-
-def cpu() -> float:
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
 
 
 def measured(part: str, log: list[dict]) -> dict:

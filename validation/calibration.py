@@ -242,6 +242,14 @@ def calibration_speeds(amplitude_max: float, points: int = 13, slowest: float = 
     return np.geomspace(slowest, max(2.0 * float(amplitude_max), 10.0 * slowest), points)
 
 
+def check_elastic_below(elastic_below: float, speeds) -> None:
+    """``--elastic-below U`` must be a positive speed below at least two of ``speeds``."""
+    speeds = np.asarray(speeds, dtype=np.float64)
+    if not (math.isfinite(elastic_below) and elastic_below > 0 and (speeds > elastic_below).sum() >= 2):
+        raise ValueError(f"--elastic-below {elastic_below!r}: must be a positive speed below at least two of the "
+                         f"measured speeds ({speeds[0]:g} to {speeds[-1]:g})")
+
+
 @dataclass(frozen=True)
 class RestitutionCurve:
     """e(u) of one DEM contact, measured by single head-on collisions (gravity off)."""
@@ -272,10 +280,8 @@ class RestitutionCurve:
         e = np.minimum(self.pair, 1.0)
         u = self.speeds
         if elastic_below is not None:
+            check_elastic_below(elastic_below, u)
             above = u > elastic_below
-            if not math.isfinite(elastic_below) or elastic_below <= 0 or above.sum() < 2:
-                raise ValueError(f"--elastic-below {elastic_below!r}: must be a positive speed below at least two "
-                                 f"of the measured speeds ({u[0]:g} to {u[-1]:g})")
             u, e = np.concatenate([[elastic_below], u[above]]), np.concatenate([[1.0], e[above]])
         return {"law": "table", "u": [float(x) for x in u], "e": [float(x) for x in e]}
 
@@ -345,10 +351,8 @@ def calibrate(scene, outdir, *, speeds=None, elastic_below: float | None = None)
     ``elastic_below``: see :meth:`RestitutionCurve.table` (checked before any collision runs)."""
     setup = lammps_setup(scene)
     speeds = calibration_speeds(max(setup.amplitudes)) if speeds is None else np.asarray(speeds, dtype=np.float64)
-    if elastic_below is not None and not (math.isfinite(elastic_below) and elastic_below > 0
-                                          and (speeds > elastic_below).sum() >= 2):
-        raise ValueError(f"--elastic-below {elastic_below!r}: must be a positive speed below at least two of the "
-                         f"measured speeds ({speeds[0]:g} to {speeds[-1]:g})")
+    if elastic_below is not None:
+        check_elastic_below(elastic_below, speeds)
     curve = restitution_curve(setup.params, setup.restitution, speeds)
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
