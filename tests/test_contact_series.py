@@ -75,7 +75,7 @@ def test_bad_series_is_named(x, y, ref, match):
         paired_extrapolation(x, y, ref)
 
 
-def _store(path, engine, tc, volumes, seeds):
+def _store(path, engine, tc, volumes, seeds, done=None):
     amps = sorted(volumes)
     reps, taps1 = volumes[amps[0]].shape
     meta = None if tc is None else {engine: {"contact_time": tc, "stiffness": 1.0 / tc ** 2.5, "restitution": 0.5}}
@@ -83,7 +83,7 @@ def _store(path, engine, tc, volumes, seeds):
                              replicas=reps, taps=taps1 - 1, seeds=seeds, n_particles=30,
                              box_lengths=(4.0, 4.0), metadata=meta) as st:
         for a in amps:
-            for r in range(reps):
+            for r in range(reps if done is None else done):
                 st.write_replica(a, r, volumes=volumes[a][r], bulk_volumes=0.9 * volumes[a][r],
                                  kinetic_energy=np.zeros(taps1), events=np.zeros(taps1, np.int64))
     return path
@@ -178,3 +178,20 @@ def test_one_contact_time_is_no_series(tmp_path):
     twin = _store(tmp_path / "l2.h5", "lammps", 1e-2, base, seeds)
     with pytest.raises(ValueError, match="share a contact time"):
         contact_time_series(ref, [one, twin, _store(tmp_path / "l3.h5", "lammps", 1e-3, base, seeds)])
+
+
+def test_a_series_still_running_reports_what_it_waits_for(tmp_path):
+    # the stiffest store has finished 2 of 6 replicas: no fit (MIN_PAIRS = 3), no verdict, no
+    # empty figure, but a pending row per measure with every store's count
+    seeds = np.arange(6, dtype=np.uint64)
+    base = {6.0: 45.0 + np.arange(6)[:, None] * 0.1 + np.zeros((6, 4))}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    dem = [_store(tmp_path / "l0.h5", "lammps", 1e-2, base, seeds),
+           _store(tmp_path / "l1.h5", "lammps", 3e-3, base, seeds, done=2)]
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert s["rows"] == [] and s["verdicts"] == []
+    assert [p["complete"] for p in s["pending"]] == [[6, 6, 2], [6, 6, 2]]
+    write_comparisons([ref] + dem, tmp_path / "cmp", tail=2)
+    md = (tmp_path / "cmp" / "comparisons.md").read_text()
+    assert "pending: complete replicas 6, 6, 2" in md and "no verdict" in md
+    assert not list((tmp_path / "cmp").glob("contact_series_*.png"))

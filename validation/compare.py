@@ -730,6 +730,8 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
             for m in MEASURES:
                 name = f"contact_series_{s['engine']}_{m}.png"
                 fig = plot_series(s, m)
+                if fig is None:
+                    continue
                 fig.savefig(out / name, dpi=100)
                 plt.close(fig)
                 lines += ["", f"![paired Δφ of {s['engine']} against t_c ({_MEASURE_WORD[m]})]({name})"]

@@ -15,7 +15,9 @@ else the stiffest contact's paired difference. Consistent: |d| <= t se (t the 97
 Student quantile, n - 1); resolved: t se <= RESOLUTION x phi (0.3 %). Holds when consistent
 and resolved at every amplitude; fails when inconsistent at any (a difference stands at any
 size); otherwise "cannot tell at this size", with the replicas that would resolve 0.3 %
-(n (t se / (0.3 % phi))^2). Fewer than MIN_PAIRS complete pairs: no row.
+(n (t se / (0.3 % phi))^2). Fewer than MIN_PAIRS complete pairs (a series still running):
+no fitted row, but a pending entry that says how many pairs each store has, so a partial
+report says what it waits for.
 
 The contact time of a store is its engine table's ``contact_time`` as the run stored it
 (``metadata[engine]``). Stores of one engine whose other contact settings differ (a
@@ -70,7 +72,9 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
     Returns ``[{"engine", "contact_times", "paths", "differing_settings", "tail_taps",
     "rows": [{"amplitude", "measure", "n", "phi_reference", "differences",
     "differences_se", "extrapolated", "extrapolated_se", "relative", "relative_se",
-    "slope", "slope_se", "worst_residual_sigma", "line_fits", "agrees"}], "verdicts"}]``.
+    "slope", "slope_se", "worst_residual_sigma", "line_fits", "agrees"}], "pending": [{"amplitude",
+    "measure", "complete"}], "verdicts"}]``; ``complete`` is the number of the paired seeds each
+    store (the reference, then the series softest first) has finished.
     """
     ref = open_results(Path(reference))
     groups: dict[str, list] = {}
@@ -100,7 +104,7 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
             seeds &= set(m[2].seeds.tolist())
         seeds = sorted(seeds)
         amps = sorted(set(ref.amplitudes).intersection(*[set(m[2].amplitudes) for m in members]))
-        rows = []
+        rows, pending = [], []
         for a in amps:
             for meas in MEASURES:
                 def aligned(r):
@@ -110,14 +114,17 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
                 e = aligned(ref)
                 y = np.vstack([aligned(m[2]) for m in members])
                 ok = np.all(np.isfinite(y), axis=0) & np.isfinite(e)
-                if ok.sum() < MIN_PAIRS:
-                    continue                                  # too few complete pairs yet
+                if ok.sum() < MIN_PAIRS:                      # too few complete pairs yet
+                    pending.append({"amplitude": a, "measure": meas,
+                                    "complete": [int(np.isfinite(e).sum())]
+                                    + [int(k) for k in np.isfinite(y).sum(axis=1)]})
+                    continue
                 fit = paired_extrapolation(tcs, y, e)
                 rows.append(_row(a, meas, fit, float(e[ok].mean()), dropped=len(seeds) - int(ok.sum())))
         out.append({"engine": engine, "contact_times": tcs, "paths": [str(m[1]) for m in members],
                     "reference": str(reference), "reference_engine": ref.engine,
                     "differing_settings": differing, "tail_taps": t, "paired_seeds": len(seeds),
-                    "rows": rows, "verdicts": _verdicts(engine, ref.engine, rows)})
+                    "rows": rows, "pending": pending, "verdicts": _verdicts(engine, ref.engine, rows)})
     return out
 
 
@@ -204,19 +211,31 @@ def series_markdown(series: list[dict]) -> list[str]:
             lines.append(f"| {r['amplitude']:g} | {_WORD[r['measure']]} | {r['n']} | " + " | ".join(cells)
                          + f" | {format_value(r['extrapolated'], r['extrapolated_se'])} | "
                          f"{format_value(100 * r['relative'], 100 * r['relative_se'])} % | {line} | {verdict} |")
+        for p in s.get("pending", []):
+            cells = ["—"] * len(tcs)
+            done = ", ".join(f"{n}" for n in p["complete"])
+            lines.append(f"| {p['amplitude']:g} | {_WORD[p['measure']]} | < {MIN_PAIRS} | " + " | ".join(cells)
+                         + f" | — | — | — | pending: complete replicas {done} "
+                         f"({s['reference_engine']}, then t_c = " + ", ".join(f"{tc:g}" for tc in tcs) + ") |")
         lines.append("")
+        if not s["rows"]:
+            lines.append(f"* **pending**: no amplitude has {MIN_PAIRS} replicas complete in every store yet; "
+                         "no verdict.")
         for v in s["verdicts"]:
             lines.append(f"* **{v['status']}**: {v['claim']}: {v['detail']}")
     return lines
 
 
 def plot_series(s: dict, measure: str):
-    """Paired Δφ against t_c per amplitude, with the fitted line and its t_c -> 0 value."""
+    """Paired Δφ against t_c per amplitude, with the fitted line and its t_c -> 0 value;
+    None when the series has no fitted row for ``measure`` yet."""
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     rows = [r for r in s["rows"] if r["measure"] == measure]
+    if not rows:
+        return None
     fig, axes = plt.subplots(1, max(1, len(rows)), figsize=(3.4 * max(1, len(rows)), 3.2), squeeze=False)
     tcs = np.array(s["contact_times"])
     for ax, r in zip(axes[0], rows):
