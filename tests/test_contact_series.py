@@ -75,10 +75,11 @@ def test_bad_series_is_named(x, y, ref, match):
         paired_extrapolation(x, y, ref)
 
 
-def _store(path, engine, tc, volumes, seeds, done=None):
+def _store(path, engine, tc, volumes, seeds, done=None, **table):
     amps = sorted(volumes)
     reps, taps1 = volumes[amps[0]].shape
-    meta = None if tc is None else {engine: {"contact_time": tc, "stiffness": 1.0 / tc ** 2.5, "restitution": 0.5}}
+    meta = None if tc is None else {engine: {"contact_time": tc, "stiffness": 1.0 / tc ** 2.5, "restitution": 0.5,
+                                             **table}}
     with ResultsStore.create(path, scene_text="# test\n", engine=engine, engine_version="0", amplitudes=amps,
                              replicas=reps, taps=taps1 - 1, seeds=seeds, n_particles=30,
                              box_lengths=(4.0, 4.0), metadata=meta) as st:
@@ -195,3 +196,16 @@ def test_a_series_still_running_reports_what_it_waits_for(tmp_path):
     md = (tmp_path / "cmp" / "comparisons.md").read_text()
     assert "pending: complete replicas 6, 6, 2" in md and "no verdict" in md
     assert not list((tmp_path / "cmp").glob("contact_series_*.png"))
+
+
+def test_a_measurement_setting_is_listed_apart_from_the_contact(tmp_path):
+    # overlap sampling changes no trajectory: a series whose stores differ in it (and in a
+    # real contact setting) lists the two apart
+    seeds = np.arange(4, dtype=np.uint64)
+    base = {6.0: 45.0 + np.arange(4)[:, None] * 0.1 + np.zeros((4, 3))}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    dem = [_store(tmp_path / "l0.h5", "lammps", 1e-2, base, seeds, overlap_check_every=1, neighbor_skin=0.3),
+           _store(tmp_path / "l1.h5", "lammps", 3e-3, base, seeds, overlap_check_every=2, neighbor_skin=0.4)]
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert s["differing_settings"] == {"neighbor_skin": [0.3, 0.4]}
+    assert s["differing_diagnostics"] == {"overlap_check_every": [1, 2]}

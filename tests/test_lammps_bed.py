@@ -100,6 +100,24 @@ def test_nve_and_nve_sphere_give_the_same_trajectory(beds):
     np.testing.assert_array_equal(out[0].kinetic_energy, out[1].kinetic_energy)
 
 
+def test_overlap_sampling_leaves_the_trajectory_and_sees_the_peak_within_its_bound(beds):
+    # the overlap check is a measurement: sampling it every quarter of the fastest contact
+    # (the scene default) must give the bitwise trajectory of checking every step, and a
+    # largest overlap between cos(pi / 8) = 0.924 of the every-step value and that value
+    _, path = beds[0]
+    setup = lammps_setup(Scene.loads(SCENE, source="small-bed.toml").varied(
+        {"lammps": {"contact_time": 1e-2, "timestep_fraction": 0.05}}, source="t"))
+    default = setup.params
+    assert default.overlap_check_every > 1
+    every = validate_lammps_table({"contact_time": 1e-2, "overlap_check_every": 1}, source="t")
+    a, b = (run_lammps_taps(path, 3.0, params=p, restitution=setup.restitution, taps=2, interval=3.0)
+            for p in (every, default))
+    np.testing.assert_array_equal(a.volumes, b.volumes)
+    np.testing.assert_array_equal(a.kinetic_energy, b.kinetic_energy)
+    assert np.all(b.max_overlap[1:] <= a.max_overlap[1:])
+    assert np.all(b.max_overlap[1:] >= math.cos(math.pi / 8) * a.max_overlap[1:])
+
+
 def test_settle_rule_kinetic_energy_ends_the_interval_early(beds):
     _, path = beds[0]
     p = validate_lammps_table({"contact_time": 1e-2, "settle": "kinetic_energy",

@@ -141,3 +141,25 @@ def test_setup_from_a_scene_file():
     # a typo in [lammps] is refused when the scene loads (a SceneError), whoever loads it
     with pytest.raises(LammpsSceneError, match=r"^demo\.toml: \[lammps\] dt: unknown key"):
         Scene.loads(SCENE.format(settle="fixed", extra="dt = 1e-4"), source="demo.toml")
+
+
+
+@pytest.mark.parametrize("amplitude, fraction, every", [(8.0, 0.05, 2), (4.5, 0.05, 3), (1.0, 0.05, 4),
+                                                         (8.0, 0.02, 7)])
+def test_overlap_checks_default_to_a_quarter_of_the_fastest_contact(amplitude, fraction, every):
+    from edmd.scene import Scene
+    from tiny_scene import soft_scene
+    from validation.lammps_scene import lammps_setup
+    text = soft_scene(n_particles=20, amplitudes=[amplitude], interval=8.0, taps=1, seed=1, settle_time=20.0)
+    scene = Scene.loads(text, source="t.toml").varied({"lammps": {"timestep_fraction": fraction}}, source="t")
+    setup = lammps_setup(scene)
+    p = setup.params
+    assert p.overlap_check_every == every
+    # the samples lie at most a quarter of the fastest contact apart, and no closer than needed
+    t_fast = p.contact_time_at(setup.impact_speed_max)
+    assert every * p.timestep <= t_fast / 4 * (1 + 1e-9)
+    assert (every + 1) * p.timestep > t_fast / 4
+    assert every >= 2             # the timestep guard (dt <= t_fast / 10) leaves at least 2
+    given = lammps_setup(scene.varied({"lammps": {"overlap_check_every": 5}}, source="t")).params
+    assert given.overlap_check_every == 5
+    assert validate_lammps_table({"contact_time": 1e-2}, source="t").overlap_steps == 1   # bare: every step

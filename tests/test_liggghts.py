@@ -85,6 +85,21 @@ def test_a_bed_is_tapped_as_the_lammps_leg_taps_it_and_settling_by_kinetic_energ
 
 
 @needs_liggghts
+def test_overlap_sampling_leaves_the_liggghts_trajectory_bitwise(tmp_path):
+    # fix ave/histo samples the overlap without touching the state: every 3 steps must give
+    # the every-step run's volumes bitwise and a sampled maximum no larger than its
+    from validation.liggghts_engine import run_liggghts_taps
+
+    grid = np.array([[0.6 + 1.1 * i, 0.6 + 1.1 * j, 0.5 + 1.05 * k] for i in range(3) for j in range(3) for k in range(3)])
+    data = write_data_file(tmp_path / "bed.data", grid, (3.3, 3.3))
+    runs = [run_liggghts_taps(data, 2.0, params=_params(timestep_fraction=0.05, overlap_check_every=k),
+                              restitution=0.5, taps=1, interval=3.0, layer_height=1.0) for k in (1, 3)]
+    np.testing.assert_array_equal(runs[0].volumes, runs[1].volumes)
+    np.testing.assert_array_equal(runs[0].bulk_volumes, runs[1].bulk_volumes)
+    assert 0 < runs[1].max_overlap[1] <= runs[0].max_overlap[1]
+
+
+@needs_liggghts
 def test_liggghts_errors_are_surfaced_with_its_message(tmp_path):
     from validation.liggghts_engine import LiggghtsError, run_liggghts_taps
 

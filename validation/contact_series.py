@@ -48,6 +48,9 @@ MEASURES = ("volume", "bulk_volume")
 _WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Engine-table keys that follow from the contact time (not a different contact).
 _DERIVED = ("contact_time", "stiffness", "timestep", "damping_coefficient", "wall_damping_coefficient", "source")
+#: Keys that change a measurement's sampling, not the dynamics (the trajectory is bitwise the
+#: same at any value: tests/test_lammps_bed.py): listed apart, never as a different contact.
+_DIAGNOSTIC = ("overlap_check_every",)
 
 
 def contact_time(results) -> float | None:
@@ -98,7 +101,9 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
         first = taps - t + 1
         tables = [m[2].metadata.get(engine, {}) for m in members]
         keys = sorted(set().union(*tables) - set(_DERIVED))
-        differing = {k: [tb.get(k) for tb in tables] for k in keys if len({repr(tb.get(k)) for tb in tables}) > 1}
+        varies = {k: [tb.get(k) for tb in tables] for k in keys if len({repr(tb.get(k)) for tb in tables}) > 1}
+        differing = {k: v for k, v in varies.items() if k not in _DIAGNOSTIC}
+        diagnostics = {k: v for k, v in varies.items() if k in _DIAGNOSTIC}
         seeds = set(ref.seeds.tolist())
         for m in members:
             seeds &= set(m[2].seeds.tolist())
@@ -123,7 +128,7 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
                 rows.append(_row(a, meas, fit, float(e[ok].mean()), dropped=len(seeds) - int(ok.sum())))
         out.append({"engine": engine, "contact_times": tcs, "paths": [str(m[1]) for m in members],
                     "reference": str(reference), "reference_engine": ref.engine,
-                    "differing_settings": differing, "tail_taps": t, "paired_seeds": len(seeds),
+                    "differing_settings": differing, "differing_diagnostics": diagnostics, "tail_taps": t, "paired_seeds": len(seeds),
                     "rows": rows, "pending": pending, "verdicts": _verdicts(engine, ref.engine, rows)})
     return out
 
@@ -198,6 +203,10 @@ def series_markdown(series: list[dict]) -> list[str]:
         if s["differing_settings"]:
             lines.append("Settings that differ along the series besides t_c: "
                          + "; ".join(f"{k} = {v}" for k, v in s["differing_settings"].items()) + ".")
+            lines.append("")
+        if s.get("differing_diagnostics"):
+            lines.append("Measurement settings that differ (the trajectory is the same at any value): "
+                         + "; ".join(f"{k} = {v}" for k, v in s["differing_diagnostics"].items()) + ".")
             lines.append("")
         head = ("| A | measure | pairs | " + " | ".join(f"Δφ at t_c = {tc:g}" for tc in tcs)
                 + " | Δφ at t_c -> 0 | Δφ / φ at t_c -> 0 | line | verdict |")

@@ -124,7 +124,7 @@ def driver_variables(params: LammpsParams, *, restitution: float, gravity: float
         # the engine's definition
         "layer_height": repr(float(np.nextafter(float(layer_height), -np.inf))),
         "max_overlap": repr(p.max_overlap_fraction),
-        "overlap_every": str(p.overlap_check_every),
+        "overlap_every": str(p.overlap_steps),
         "settle": p.settle,
         "settle_ke": repr(p.settle_kinetic_energy),
         "settle_every": str(max(1, round(p.settle_check_interval / p.timestep))),

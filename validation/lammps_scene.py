@@ -9,7 +9,8 @@ Keys (all optional except one of ``contact_time`` / ``stiffness``)::
     # stiffness = 2.5e7            # or the LAMMPS k of pair_coeff directly (exactly one)
     timestep_fraction = 0.05       # dt = contact_time * timestep_fraction
     max_overlap_fraction = 0.05    # a run whose overlap exceeds this * diameter stops
-    overlap_check_every = 1        # steps between overlap checks (guard and record)
+    overlap_check_every = 2        # steps between overlap checks (guard and record); default:
+                                   # the steps of a quarter of the fastest impact's contact time
     settle = "interval"            # "interval": run the whole tap interval (as EDMD does)
                                    # "kinetic_energy": end it once KE per sphere < threshold
     settle_kinetic_energy = 1e-8   # threshold per sphere, m g a (settle = "kinetic_energy")
@@ -82,7 +83,9 @@ class LammpsParams:
     reference_speed: float
     timestep_fraction: float
     max_overlap_fraction: float = 0.05
-    overlap_check_every: int = 1
+    #: None: a scene's setup derives it (:func:`default_overlap_check_every`); bare params
+    #: (no scene) check every step (:attr:`overlap_steps`)
+    overlap_check_every: int | None = None
     settle: str = "interval"
     settle_kinetic_energy: float = 1e-8
     settle_check_interval: float = 0.5
@@ -101,6 +104,11 @@ class LammpsParams:
     def timestep(self) -> float:
         """dt = contact_time * timestep_fraction, sqrt(a/g)."""
         return self.contact_time * self.timestep_fraction
+
+    @property
+    def overlap_steps(self) -> int:
+        """Steps between overlap checks: the table's (or its setup's) value, else every step."""
+        return 1 if self.overlap_check_every is None else int(self.overlap_check_every)
 
     def contact_time_at(self, speed: float, contact: str = "pair") -> float:
         """Elastic contact time of ``contact`` at impact ``speed`` for this stiffness."""
@@ -145,7 +153,10 @@ LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", c
     Key("timestep_fraction", "float", 0.05, gt=0.0, le=1.0, doc="dt = contact_time * timestep_fraction"),
     Key("max_overlap_fraction", "float", 0.05, gt=0.0, lt=0.5,
         doc="a run whose overlap exceeds this * diameter stops"),
-    Key("overlap_check_every", "int", 1, ge=1, doc="steps between overlap checks (guard and record)"),
+    Key("overlap_check_every", "int", None, ge=1,
+        default_doc="the steps of a quarter of the contact time at the fastest impact (2 at A = 8, dt = t_c / 20)",
+        doc="steps between overlap checks (guard and record); at the default every contact's peak is "
+            "seen at >= cos(pi/8) = 92 % of its height; the trajectory is the same at any value"),
     Key("settle", "choice", "interval", choices=("interval", "kinetic_energy"),
         default_doc="`\"interval\"`, or `\"kinetic_energy\"` under a settling rule",
         doc="`\"interval\"`: run the whole tap interval; `\"kinetic_energy\"`: end it once the kinetic energy "
@@ -178,6 +189,20 @@ LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", c
             "e(u) at every speed (e depends on eta_n0 R_eff^(1/5) m_eff^(3/5), and a sphere on the wall has "
             "twice a pair's R_eff and m_eff)"),
 )))
+
+#: Overlap samples per contact by default: a contact's overlap peaks once, so samples a
+#: quarter of the shortest contact apart (the fastest impact's, t_c(v_max)) see the peak of a
+#: half-sine pulse at >= cos(pi / 8) = 0.92 of its height, at about half the cost of checking
+#: every step (the check cost 59 % of a LAMMPS step at N = 250, docs/lammps.md "Overlap").
+OVERLAP_SAMPLES_PER_CONTACT = 4
+
+
+def default_overlap_check_every(params: "LammpsParams", impact_speed_max: float) -> int:
+    """Steps between overlap checks when the table does not say: those of a quarter of the
+    contact time at the fastest impact, at least 1."""
+    t_fast = params.contact_time_at(max(impact_speed_max, 1e-12))
+    return max(1, math.floor(t_fast / (OVERLAP_SAMPLES_PER_CONTACT * params.timestep) + 1e-9))
+
 
 #: eta_wall / eta_pair that gives a sphere on the wall the pair's viscoelastic e(u): e depends
 #: on eta R_eff^(1/5) m_eff^(3/5) only, and the wall has R_eff = R, m_eff = m (a pair R/2, m/2).
@@ -338,6 +363,8 @@ def soft_sphere_setup(scene, params: LammpsParams, table: Mapping) -> LammpsSetu
     amps = tuple(float(a) for a in tapping.amplitudes)
     v_max = check_timestep(params, amplitude_max=max(amps), layer_height=float(tapping.bottom_layer_height),
                            gravity=gravity)
+    if params.overlap_check_every is None:
+        params = _replace(params, overlap_check_every=default_overlap_check_every(params, v_max))
     return LammpsSetup(params=params, restitution=e, amplitudes=amps, taps=int(tapping.taps),
                        interval=float(tapping.interval),
                        layer_height=float(tapping.bottom_layer_height), gravity=gravity,

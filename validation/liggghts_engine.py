@@ -145,7 +145,7 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
         raise FileNotFoundError(f"LIGGGHTS data file {data_file} does not exist")
     binary = find_liggghts()
     dt = params.timestep
-    every = int(params.overlap_check_every)
+    every = params.overlap_steps
     interval_steps = max(1, round(interval / dt))
     if params.settle == "kinetic_energy":
         chunk = max(every, round(params.settle_check_interval / dt) // every * every)

@@ -9,7 +9,7 @@ Keys (all optional except one of ``contact_time`` / ``stiffness``)::
     # stiffness = 2.5e7            # or LAMMPS' Hertz k directly (exactly one); E = 3 (1 - nu^2) k / 2
     timestep_fraction = 0.05       # dt = contact_time * timestep_fraction
     max_overlap_fraction = 0.05    # a run whose overlap exceeds this * diameter stops
-    overlap_check_every = 1        # steps between overlap samples
+    overlap_check_every = 2        # steps between overlap samples (default: a quarter of the fastest contact)
     settle = "interval"            # or "kinetic_energy" (the default under a settling rule)
     settle_kinetic_energy = 1e-8   # threshold per sphere, m g a (settle = "kinetic_energy")
     settle_check_interval = 0.5    # time between settle checks, sqrt(a/g)
