@@ -110,14 +110,17 @@ def test_compare_reports_the_series_and_its_limit(tmp_path):
     for r in s["rows"]:
         assert abs(r["extrapolated"]) <= 3 * r["extrapolated_se"]
         assert r["extrapolated_se"] < 0.2 * abs(r["differences"][0])
-        assert r["line_fits"] is True and r["judged"] == "t_c -> 0" and r["state"] == "consistent"
+        assert r["line_fits"] is True and r["state"] == "consistent"
+        # the straight data reject the other two models' curvature: only p = 1 is admitted
+        assert r["models"]["1"]["admitted"] and r["models"]["1"]["equivalent"]
+        assert not r["models"]["0.5"]["admitted"] and not r["models"]["1.667"]["admitted"]
         assert r["dropped"] == 0
     assert all(v["status"] == "holds" for v in s["verdicts"])
 
     summary = write_comparisons([ref] + dem, tmp_path / "cmp", tail=2)
     assert summary["contact_time_series"][0]["engine"] == "lammps"
     md = (tmp_path / "cmp" / "comparisons.md").read_text()
-    assert "contact-time series against edmd" in md and "Δφ at t_c -> 0" in md
+    assert "contact-time series against edmd" in md and "t_c -> 0, p = 1" in md and "agrees" in md
     assert (tmp_path / "cmp" / "contact_series_lammps_volume.png").stat().st_size > 1000
     on_disk = json.loads((tmp_path / "cmp" / "comparisons.json").read_text())
     assert on_disk["contact_time_series"][0]["rows"][0]["n"] == 12
@@ -209,3 +212,39 @@ def test_a_measurement_setting_is_listed_apart_from_the_contact(tmp_path):
     (s,) = contact_time_series(ref, dem, tail=2)
     assert s["differing_settings"] == {"neighbor_skin": [0.3, 0.4]}
     assert s["differing_diagnostics"] == {"overlap_check_every": [1, 2]}
+
+
+def _constant_offsets(tmp_path, name, z_over_se, amps, n=10):
+    """Stores whose paired phi differences are the same at both t_c, with mean / se = z."""
+    seeds = np.arange(n, dtype=np.uint64)
+    nv = 30 * math.pi / 6
+    noise = np.linspace(-1.0, 1.0, n)
+    noise -= noise.mean()
+    se = noise.std(ddof=1) / math.sqrt(n)
+    d = (z_over_se * se + noise) * 1e-2     # phi differences ~5e-3, beyond the 0.3 % (1.5e-3) of phi = 0.5
+    phi = {a: np.full((n, 4), 0.5) for a in amps}
+    ref = _store(tmp_path / f"{name}-edmd.h5", "edmd", None, {a: nv / v for a, v in phi.items()}, seeds)
+    dem = [_store(tmp_path / f"{name}-l{k}.h5", "lammps", tc, {a: nv / (v + d[:, None]) for a, v in phi.items()},
+                  seeds) for k, tc in enumerate(TCS[:2])]
+    return ref, dem
+
+
+def test_a_difference_at_one_of_several_amplitudes_must_pass_the_bonferroni_bound(tmp_path):
+    # d / se = 2.5 lies above the one-test t (2.26 at 9 degrees of freedom) but below the
+    # Bonferroni bound over three amplitudes (2.93): three amplitudes say "cannot tell", one
+    # amplitude alone says "differs"
+    ref, dem = _constant_offsets(tmp_path, "three", 2.5, (4.5, 6.0, 8.0))
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert all(r["state"] == "unresolved" for r in s["rows"])
+    assert all(r["t_bonferroni"] == pytest.approx(stats.t.ppf(1 - 0.025 / 3, 9)) for r in s["rows"])
+    ref, dem = _constant_offsets(tmp_path, "one", 2.5, (6.0,))
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert all(r["state"] == "differs" for r in s["rows"])
+    assert all(v["status"] == "fails" for v in s["verdicts"])
+
+
+def test_fewer_than_ten_pairs_give_a_provisional_row_and_no_verdict(tmp_path):
+    ref, dem = _constant_offsets(tmp_path, "few", 8.0, (6.0,), n=6)
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert all(r["state"] == "provisional" for r in s["rows"])
+    assert all(v["status"] == "cannot tell" and "provisional" in v["detail"] for v in s["verdicts"])

@@ -1,23 +1,34 @@
 """Soft spheres towards hard ones: a DEM leg's contact-time series extrapolated to t_c -> 0.
 
 Given a reference store (EDMD) and stores of one DEM engine run at several contact times on
-the same prepared beds (the same replica seeds), :func:`contact_time_series` fits, per
-amplitude and volume measure, the paired difference phi_DEM(t_c) - phi_ref with a straight
-line in t_c, replica by replica (:func:`analysis.extrapolation.paired_extrapolation`), and
-reports the difference at every t_c and at t_c -> 0 with its standard error, the slope, and
-whether a line describes the series. A line is the assumed leading order (the soft
-contact's duration, which sets its departure from an instantaneous collision, is t_c
-itself); the static Hertz overlap under load goes as t_c^(5/3), so the line check matters.
+the same prepared beds (the same replica seeds), :func:`contact_time_series` takes, per
+amplitude and volume measure, the paired difference d(t_c) = phi_DEM(t_c) - phi_ref replica
+by replica and extrapolates it to t_c -> 0 (:func:`analysis.extrapolation.paired_extrapolation`)
+under three models d = c + s t_c^p (:data:`EXPONENTS`): p = 1, the contact's duration at
+leading order; p = 5/3, the static Hertz overlap under load; p = 1/2, a slower approach
+that three contact times cannot exclude. The models disagree most where the series is far
+from converged (with t_c = 1e-2, 3e-3, 1e-3 the p = 1 intercept weighs the points -0.22,
+0.51, 0.72; a true p = 1/2 puts it ~28 % of the softest difference off), so no single
+model is trusted: a model whose curvature contrast the data reject (its residual beyond
+the Student-t bound) is dropped, and the others must agree.
 
-The verdict per amplitude and measure judges one pre-declared estimand: the t_c -> 0
-intercept when the line describes the series (its residual within the Student-t bound),
-else the stiffest contact's paired difference. Consistent: |d| <= t se (t the 97.5 %
-Student quantile, n - 1); resolved: t se <= RESOLUTION x phi (0.3 %). Holds when consistent
-and resolved at every amplitude; fails when inconsistent at any (a difference stands at any
-size); otherwise "cannot tell at this size", with the replicas that would resolve 0.3 %
-(n (t se / (0.3 % phi))^2). Fewer than MIN_PAIRS complete pairs (a series still running):
-no fitted row, but a pending entry that says how many pairs each store has, so a partial
-report says what it waits for.
+Verdict per amplitude and measure, with at least :data:`VERDICT_PAIRS` pairs (fewer give a
+provisional row, no verdict; fewer than :data:`MIN_PAIRS`, a pending entry):
+
+* **agrees** when the stiffest contact, or every admitted model's t_c -> 0 value, is
+  *equivalent* to the reference: |d| + t se <= RESOLUTION x phi (0.3 %; t the 97.5 % Student
+  quantile, n - 1: an equivalence test, so a true difference up to 0.3 % and no more passes);
+* **differs** when the stiffest contact and every admitted model differ, with one sign:
+  |d| > t_B se, t_B Bonferroni-corrected over the amplitudes (the measure fails if any
+  amplitude differs, so its false-alarm rate is held at 5 % overall);
+* otherwise **cannot tell at this size**, with the replicas that would make the p = 1 value
+  equivalent if the true difference were 0 (n (t se / (0.3 % phi))^2).
+
+The errors are statistical. A difference that does not vanish as t_c -> 0 (the two laws'
+low-speed ends, the two legs' settled criteria, the timestep's share of e(u) at fixed
+dt / t_c) is in every estimate alike: a "differs" is a difference of the two protocols,
+and what causes it is the README's to argue. Capped (unsettled) measurements of each store
+are counted beside the series (:func:`analysis.io.settling_counts`).
 
 The contact time of a store is its engine table's ``contact_time`` as the run stored it
 (``metadata[engine]``). Stores of one engine whose other contact settings differ (a
@@ -35,6 +46,7 @@ from scipy import stats
 
 from analysis.convergence import replica_means
 from analysis.extrapolation import paired_extrapolation
+from analysis.io import settling_counts
 from analysis.render import format_value
 from analysis.store import open_results
 
@@ -44,6 +56,10 @@ __all__ = ["contact_time", "contact_time_series", "series_markdown", "plot_serie
 RESOLUTION = 3e-3
 #: a row needs this many replicas complete at every t_c and in the reference
 MIN_PAIRS = 3
+#: ... and this many for a verdict (the same-physics acceptance: at least 10 paired replicas)
+VERDICT_PAIRS = 10
+#: the models d = c + s t_c^p of the approach to t_c -> 0 (module doc)
+EXPONENTS = (1.0, 5.0 / 3.0, 0.5)
 MEASURES = ("volume", "bulk_volume")
 _WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Engine-table keys that follow from the contact time (not a different contact).
@@ -124,40 +140,61 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
                                     "complete": [int(np.isfinite(e).sum())]
                                     + [int(k) for k in np.isfinite(y).sum(axis=1)]})
                     continue
-                fit = paired_extrapolation(tcs, y, e)
-                rows.append(_row(a, meas, fit, float(e[ok].mean()), dropped=len(seeds) - int(ok.sum())))
+                fits = {q: paired_extrapolation(np.asarray(tcs) ** q, y, e) for q in EXPONENTS}
+                rows.append(_row(a, meas, fits, float(e[ok].mean()), dropped=len(seeds) - int(ok.sum()),
+                                 amplitudes=len(amps)))
         out.append({"engine": engine, "contact_times": tcs, "paths": [str(m[1]) for m in members],
                     "reference": str(reference), "reference_engine": ref.engine,
                     "differing_settings": differing, "differing_diagnostics": diagnostics, "tail_taps": t, "paired_seeds": len(seeds),
+                    "capped": [settling_counts(r) for r in [ref] + [m[2] for m in members]],
                     "rows": rows, "pending": pending, "verdicts": _verdicts(engine, ref.engine, rows)})
     return out
 
 
-def _judge(d: float, se: float, n: int, phi: float) -> tuple[str, int | None]:
-    """("consistent" | "differs" | "unresolved", replicas that would resolve RESOLUTION)."""
+def _estimate(d: float, se: float, n: int, phi: float, t_b: float) -> dict:
+    """One estimate of the paired difference judged: equivalent (|d| + t se <= 0.3 % phi),
+    differs (|d| > t_B se, t_B Bonferroni over the amplitudes), or neither."""
     t = float(stats.t.ppf(0.975, n - 1))
-    if abs(d) > t * se:
-        return "differs", None
     tol = RESOLUTION * abs(phi)
-    if t * se <= tol:
-        return "consistent", None
-    return "unresolved", math.ceil(n * (t * se / tol) ** 2)
+    return {"difference": d, "se": se, "equivalent": bool(abs(d) + t * se <= tol),
+            "differs": bool(abs(d) > t_b * se), "sign": int(np.sign(d))}
 
 
-def _row(a, meas, fit, phi_ref: float, *, dropped: int) -> dict:
-    t = float(stats.t.ppf(0.975, fit.n - 1))
-    line = fit.line_fits is not False and not (math.isfinite(fit.worst_residual_sigma)
-                                                and fit.worst_residual_sigma > t)
-    d, se = ((fit.difference, fit.difference_se) if line else (fit.differences[-1], fit.differences_se[-1]))
-    state, need = _judge(d, se, fit.n, phi_ref)
-    return {"amplitude": a, "measure": meas, "n": fit.n, "dropped": dropped, "phi_reference": phi_ref,
-            "differences": list(fit.differences), "differences_se": list(fit.differences_se),
-            "extrapolated": fit.difference, "extrapolated_se": fit.difference_se,
-            "relative": fit.difference / phi_ref, "relative_se": fit.difference_se / phi_ref,
-            "slope": fit.slope, "slope_se": fit.slope_se, "t_quantile": t,
-            "worst_residual_sigma": fit.worst_residual_sigma, "line_fits": line,
-            "judged": "t_c -> 0" if line else "stiffest t_c", "judged_difference": d, "judged_se": se,
+def _row(a, meas, fits: dict, phi_ref: float, *, dropped: int, amplitudes: int) -> dict:
+    lin = fits[1.0]
+    n = lin.n
+    t = float(stats.t.ppf(0.975, n - 1))
+    t_b = float(stats.t.ppf(1.0 - 0.025 / max(1, amplitudes), n - 1))
+    stiff = _estimate(lin.differences[-1], lin.differences_se[-1], n, phi_ref, t_b)
+    models = {}
+    for q, f in fits.items():
+        admitted = f.line_fits is not False          # None (two points) or not rejected
+        models[q] = dict(_estimate(f.difference, f.difference_se, n, phi_ref, t_b),
+                         worst_residual_sigma=f.worst_residual_sigma, admitted=admitted)
+    admitted = [m for m in models.values() if m["admitted"]]
+    if n < VERDICT_PAIRS:
+        state = "provisional"
+    elif stiff["equivalent"] or (admitted and all(m["equivalent"] for m in admitted)):
+        state = "consistent"
+    elif stiff["differs"] and all(m["differs"] and m["sign"] == stiff["sign"] for m in admitted):
+        state = "differs"
+    else:
+        state = "unresolved"
+    tol = RESOLUTION * abs(phi_ref)
+    need = None if state in ("consistent", "differs") else math.ceil(n * (t * lin.difference_se / tol) ** 2)
+    return {"amplitude": a, "measure": meas, "n": n, "dropped": dropped, "phi_reference": phi_ref,
+            "differences": list(lin.differences), "differences_se": list(lin.differences_se),
+            "extrapolated": lin.difference, "extrapolated_se": lin.difference_se,
+            "relative": lin.difference / phi_ref, "relative_se": lin.difference_se / phi_ref,
+            "slope": lin.slope, "slope_se": lin.slope_se, "t_quantile": t, "t_bonferroni": t_b,
+            "worst_residual_sigma": lin.worst_residual_sigma, "line_fits": models[1.0]["admitted"],
+            "stiffest": stiff, "models": {f"{q:.4g}": m for q, m in models.items()},
             "state": state, "replicas_to_resolve": need}
+
+
+def _pct(r, d, se=None):
+    v = f"{100 * d / r['phi_reference']:+.2f}"
+    return v if se is None else f"{v} ± {100 * se / r['phi_reference']:.2f}"
 
 
 def _verdicts(engine, ref_engine, rows):
@@ -168,24 +205,39 @@ def _verdicts(engine, ref_engine, rows):
             continue
         def at(state):
             return [r for r in rs if r["state"] == state]
-        differs, unresolved = at("differs"), at("unresolved")
-        judged = sorted({r["judged"] for r in rs})
-        parts = [f"judged: {', '.join(judged)}"]
+        differs, unresolved, provisional = at("differs"), at("unresolved"), at("provisional")
+        parts = []
         if differs:
             parts.append("differs at " + ", ".join(
-                f"A = {r['amplitude']:g} ({100 * r['judged_difference'] / r['phi_reference']:+.2f} ± "
-                f"{100 * r['judged_se'] / r['phi_reference']:.2f} %)" for r in differs))
+                f"A = {r['amplitude']:g} (stiffest {_pct(r, r['stiffest']['difference'], r['stiffest']['se'])} %, "
+                f"t_c -> 0 {_pct(r, r['extrapolated'], r['extrapolated_se'])} %)" for r in differs))
         if unresolved:
-            parts.append("consistent but not resolved to 0.3 % at " + ", ".join(
-                f"A = {r['amplitude']:g} (t se = {100 * r['t_quantile'] * r['judged_se'] / r['phi_reference']:.2f} %; "
-                f"~{r['replicas_to_resolve']} replicas would tell)" for r in unresolved))
-        status = "fails" if differs else ("cannot tell" if unresolved else "holds")
-        verdicts.append({"claim": f"{engine} at t_c -> 0 (or its stiffest contact where a line does not describe "
-                                  f"the series) agrees with {ref_engine} within the paired error, resolved to "
-                                  f"0.3 % ({_WORD[meas]})",
+            parts.append("neither shown equivalent within 0.3 % nor different at " + ", ".join(
+                f"A = {r['amplitude']:g} (t_c -> 0 {_pct(r, r['extrapolated'], r['extrapolated_se'])} %; "
+                f"~{r['replicas_to_resolve']} replicas would tell if the true difference were 0)"
+                for r in unresolved))
+        if provisional:
+            parts.append(f"fewer than {VERDICT_PAIRS} pairs (provisional, no verdict) at "
+                         + ", ".join(f"A = {r['amplitude']:g} ({r['n']} pairs)" for r in provisional))
+        status = "fails" if differs else ("cannot tell" if unresolved or provisional else "holds")
+        verdicts.append({"claim": f"{engine} at its stiffest contact, or at t_c -> 0 under every admitted model, "
+                                  f"is equivalent to {ref_engine} within 0.3 % ({_WORD[meas]})",
                          "status": status, "holds": None if status == "cannot tell" else status == "holds",
-                         "detail": "; ".join(parts)})
+                         "detail": "; ".join(parts) or "equivalent at every amplitude"})
     return verdicts
+
+
+def _capped_line(s) -> str | None:
+    """'capped measurements: edmd 0/90, t_c = 0.01 8/90, ...' (tap 0 excluded), or None."""
+    cells = []
+    for label, counts in zip([s["reference_engine"]] + [f"t_c = {tc:g}" for tc in s["contact_times"]],
+                             s.get("capped", [])):
+        if counts:
+            k = sum(c["unsettled"] for c in counts.values())
+            n = sum(c["measured"] for c in counts.values())
+            cells.append(f"{label} {k}/{n}")
+    return ("Measurements that reached the interval cap unsettled (all taps): " + ", ".join(cells) + "."
+            if cells else None)
 
 
 def series_markdown(series: list[dict]) -> list[str]:
@@ -196,10 +248,15 @@ def series_markdown(series: list[dict]) -> list[str]:
         lines += ["", f"## {s['engine']}: contact-time series against {s['reference_engine']} (t_c -> 0)", "",
                   f"Paired replicas: {s['paired_seeds']} seeds in every store; per replica the mean of φ over "
                   f"the last {s['tail_taps']} taps. Δφ = φ_{s['engine']} − φ_{s['reference_engine']} (paired "
-                  "mean ± standard error); the t_c -> 0 value is the intercept of a line in t_c fitted "
-                  "replica by replica; 'line' gives the largest residual of that line in standard errors. "
-                  "The verdict judges the intercept where the line fits, else the stiffest t_c: agrees when "
-                  "|Δφ| <= t se and t se <= 0.3 % of φ (t: Student, 97.5 %).", ""]
+                  "mean ± standard error). The t_c -> 0 values extrapolate Δφ = c + s t_c^p replica by "
+                  "replica for p = 1, 5/3 and 1/2; a model whose curvature contrast the data reject "
+                  "(residual beyond the Student t bound, in the 'curvature' column) is not admitted "
+                  "(in brackets). **agrees**: the stiffest contact, or every admitted model, is equivalent "
+                  "within 0.3 % of φ (|Δφ| + t se <= 0.3 %; t Student 97.5 %); **DIFFERS**: the stiffest "
+                  "and every admitted model differ with one sign (|Δφ| > t se, t Bonferroni-corrected "
+                  f"over the amplitudes); fewer than {VERDICT_PAIRS} pairs: provisional. The errors are "
+                  "statistical: what does not vanish as t_c -> 0 (the laws' low-speed ends, the settled "
+                  "criteria, the timestep's share of e(u)) is in every estimate alike.", ""]
         if s["differing_settings"]:
             lines.append("Settings that differ along the series besides t_c: "
                          + "; ".join(f"{k} = {v}" for k, v in s["differing_settings"].items()) + ".")
@@ -208,23 +265,30 @@ def series_markdown(series: list[dict]) -> list[str]:
             lines.append("Measurement settings that differ (the trajectory is the same at any value): "
                          + "; ".join(f"{k} = {v}" for k, v in s["differing_diagnostics"].items()) + ".")
             lines.append("")
+        capped = _capped_line(s)
+        if capped:
+            lines += [capped, ""]
         head = ("| A | measure | pairs | " + " | ".join(f"Δφ at t_c = {tc:g}" for tc in tcs)
-                + " | Δφ at t_c -> 0 | Δφ / φ at t_c -> 0 | line | verdict |")
-        lines += [head, "|" + "---|" * (7 + len(tcs))]
+                + " | t_c -> 0, p = 1 | p = 5/3 | p = 1/2 | Δφ / φ, p = 1 | curvature, p = 1 | verdict |")
+        lines += [head, "|" + "---|" * (9 + len(tcs))]
         for r in s["rows"]:
             cells = [format_value(d, e) for d, e in zip(r["differences"], r["differences_se"])]
+            models = []
+            for q in ("1", "1.667", "0.5"):
+                m = r["models"][q]
+                v = format_value(m["difference"], m["se"])
+                models.append(v if m["admitted"] else f"[{v}]")
             line = ("—" if not math.isfinite(r["worst_residual_sigma"]) else
-                    f"{r['worst_residual_sigma']:.2g} σ" + ("" if r["line_fits"] else " (bent)"))
-            verdict = {"consistent": "agrees", "differs": "DIFFERS",
+                    f"{r['worst_residual_sigma']:.2g} σ" + ("" if r["line_fits"] else " (rejected)"))
+            verdict = {"consistent": "agrees", "differs": "DIFFERS", "provisional": "provisional",
                        "unresolved": f"cannot tell (~{r['replicas_to_resolve']} replicas)"}[r["state"]]
-            lines.append(f"| {r['amplitude']:g} | {_WORD[r['measure']]} | {r['n']} | " + " | ".join(cells)
-                         + f" | {format_value(r['extrapolated'], r['extrapolated_se'])} | "
-                         f"{format_value(100 * r['relative'], 100 * r['relative_se'])} % | {line} | {verdict} |")
+            lines.append(f"| {r['amplitude']:g} | {_WORD[r['measure']]} | {r['n']} | " + " | ".join(cells + models)
+                         + f" | {format_value(100 * r['relative'], 100 * r['relative_se'])} % | {line} | {verdict} |")
         for p in s.get("pending", []):
-            cells = ["—"] * len(tcs)
+            cells = ["—"] * (len(tcs) + 3)
             done = ", ".join(f"{n}" for n in p["complete"])
             lines.append(f"| {p['amplitude']:g} | {_WORD[p['measure']]} | < {MIN_PAIRS} | " + " | ".join(cells)
-                         + f" | — | — | — | pending: complete replicas {done} "
+                         + f" | — | — | pending: complete replicas {done} "
                          f"({s['reference_engine']}, then t_c = " + ", ".join(f"{tc:g}" for tc in tcs) + ") |")
         lines.append("")
         if not s["rows"]:
@@ -241,11 +305,12 @@ def plot_series(s: dict, measure: str):
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     rows = [r for r in s["rows"] if r["measure"] == measure]
     if not rows:
         return None
-    fig, axes = plt.subplots(1, max(1, len(rows)), figsize=(3.4 * max(1, len(rows)), 3.2), squeeze=False)
+    fig, axes = plt.subplots(1, max(1, len(rows)), figsize=(3.4 * max(1, len(rows)), 3.6), squeeze=False)
     tcs = np.array(s["contact_times"])
     for ax, r in zip(axes[0], rows):
         ax.errorbar(tcs, r["differences"], yerr=r["differences_se"], marker="o", capsize=3, ls="none",
@@ -253,11 +318,21 @@ def plot_series(s: dict, measure: str):
         xs = np.linspace(0.0, tcs.max(), 20)
         ax.plot(xs, r["extrapolated"] + r["slope"] * xs, color="0.4", lw=1)
         ax.errorbar([0.0], [r["extrapolated"]], yerr=[r["extrapolated_se"]], marker="s", color="k", capsize=3,
-                    label=r"$t_c \to 0$")
+                    label=r"$t_c \to 0$, $p = 1$")
+        for q, mk, dx, lab in (("1.667", "^", 0.04, "5/3"), ("0.5", "v", -0.04, "1/2")):
+            m = r["models"][q]
+            ax.errorbar([dx * tcs.max()], [m["difference"]], yerr=[m["se"]], marker=mk, capsize=2, ls="none",
+                        color="0.35" if m["admitted"] else "0.75", mfc="none",
+                        label=rf"$p = {lab}$" + ("" if m["admitted"] else " (rejected)"))
+        band = RESOLUTION * r["phi_reference"]
+        ax.axhspan(-band, band, color="0.9", zorder=0, label="±0.3 % of φ")
         ax.axhline(0.0, color="0.7", lw=0.8)
         ax.set_title(f"A = {r['amplitude']:g}")
         ax.set_xlabel(r"contact time $t_c$ / $\sqrt{a/g}$")
         ax.set_ylabel(rf"paired $\Delta\phi$ ({_WORD[measure]}), dimensionless")
-    axes[0][0].legend(fontsize=8)
-    fig.tight_layout()
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 2))
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     return fig
