@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 
 from analysis.store import ResultsStore, StoreError, open_results
 from edmd import __version__, budget
+from edmd import schema as _schema
 from edmd.engines import PER_TAP, Engine
 from edmd.executors import SerialExecutor
 from edmd.interrupts import sigint_flag
@@ -282,7 +283,7 @@ def open_store(scene: Scene, output: str | os.PathLike, *, resume: bool = False,
     extras = tuple(engine.extra_fields(scene))
     if output.exists():
         if resume:
-            _check_resumable(output, text, engine, extras, log)  # read-only: a refusal leaves the file
+            text = _check_resumable(output, text, engine, extras, log)  # read-only: a refusal leaves the file
             store = ResultsStore.open_for_resume(output, scene_text=text)
             for msg in store.repaired:
                 log(f"tapsuite: warning: {msg}")
@@ -351,14 +352,23 @@ def close_store(store, complete: bool) -> None:
         store.abandon()
 
 
-def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str, ...], log: Callable) -> None:
+def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str, ...], log: Callable) -> str:
     """The one resume check: the file holds ``engine``'s run of this scene, with the per-tap
-    fields ``engine`` writes for it (a newer engine version is only a warning)."""
+    fields ``engine`` writes for it (a newer engine version is only a warning). A scene that
+    differs only in tables another engine reads (an EDMD run after a ``[lammps]`` edit) is the
+    same run for ``engine``: resumed, with a note, under the stored text. Returns the scene
+    text the store keeps."""
     stored = open_results(output)
     if stored.engine != engine.name:
         raise StoreError(f"cannot resume {output}: it holds a {stored.engine} run, not {engine.name}; "
                          f"continue it with `tapsuite run {stored.engine} ...`, choose another -o, or pass "
                          "--force to replace it")
+    foreign = (_schema.differs_only_in_foreign_tables(stored.scene_text, text, engine.name)
+               if stored.scene_text != text else None)
+    if foreign:
+        log(f"tapsuite: {output}: the scene differs from the stored one only in "
+            f"{', '.join(f'[{t}]' for t in foreign)}, which {engine.name} does not read; continuing the stored run")
+        text = stored.scene_text
     if stored.scene_text != text:
         a, b = stored.scene_text.splitlines(), text.splitlines()
         diff = next((f"line {i + 1}: stored {x!r}, given {y!r}" for i, (x, y) in
@@ -374,6 +384,7 @@ def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str,
     if stored.engine_version != version:
         log(f"tapsuite: warning: {output} was started by {engine.name} {stored.engine_version}; "
             f"continuing it with {engine.name} {version}")
+    return text
 
 
 def check_snapshot_dir(scene: Scene, output: str | os.PathLike) -> None:

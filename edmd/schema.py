@@ -406,6 +406,21 @@ def tables() -> list[Table]:
     return core + [t for t in _TABLES.values() if t.engine is not None]
 
 
+def foreign_tables(engine: str) -> set[str]:
+    """The registered tables that belong to an engine other than ``engine`` (it never reads them)."""
+    return {t.name for t in tables() if t.engine is not None and t.engine != engine}
+
+
+def differs_only_in_foreign_tables(text_a: str, text_b: str, engine: str) -> list[str] | None:
+    """The tables in which two canonical scene texts differ, when ``engine`` reads none of
+    them (its run is the same under both); None when they differ in a table it reads."""
+    import tomllib
+    a, b = tomllib.loads(text_a), tomllib.loads(text_b)
+    changed = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    foreign = foreign_tables(engine)
+    return changed if all(k in foreign for k in changed) else None
+
+
 def table(name: str) -> Table:
     if name not in _TABLES:
         load_engine_tables()

@@ -28,6 +28,7 @@ import numpy as np
 
 from analysis.convergence import mean_se
 from analysis.settling import compare_paired, plot_settling
+from edmd import schema as _schema
 from edmd.ensemble import prepare_scene_bed
 from edmd.interrupts import sigint_flag
 from edmd.protocol import run_taps
@@ -96,7 +97,7 @@ def study_one(scene: Scene, amplitude: float, bed: int, *, warmup: int, factors:
 def physics(scene: Scene) -> dict:
     """What the study's records depend on: the scene less its sizes and labels."""
     d = scene.to_dict()
-    for k in ("name", "description", "ensemble", "trajectory", "snapshots", "lammps"):
+    for k in ("name", "description", "ensemble", "trajectory", "snapshots", *_schema.foreign_tables("edmd")):
         d.pop(k, None)
     d["tapping"] = {k: v for k, v in d["tapping"].items() if k not in ("taps", "amplitudes")}
     d["seed"] = scene.ensemble.seed

@@ -146,6 +146,24 @@ def test_resume_against_a_different_scene_is_refused_and_leaves_the_file(referen
     assert fingerprint(out) == before
 
 
+def test_a_scene_changed_only_in_another_engines_table_resumes_the_edmd_run(reference, tmp_path):
+    # an EDMD run does not read [lammps]: editing it (a DEM leg's settle bound) leaves the EDMD
+    # run the same, so resume continues it under the stored scene and says so; a change in a
+    # table EDMD reads is still refused
+    s = tiny()
+    out = tmp_path / "part.h5"
+    run_ensemble(s, out, quiet=True, stop_after=2, log=lambda m: None)
+    stored = open_results(out).scene_text
+    edited = s.varied({"lammps": {"contact_time": 1e-2, "restitution": 0.5}})
+    said = []
+    run_ensemble(edited, out, resume=True, quiet=True, log=said.append)
+    assert any("only in [lammps], which edmd does not read" in m for m in said)
+    assert open_results(out).scene_text == stored
+    assert_same(arrays(out, s), arrays(reference, s))
+    with pytest.raises(StoreError, match="different scene"):
+        run_ensemble(edited.varied({"ensemble": {"replicas": 4}}), out, resume=True, quiet=True, log=lambda m: None)
+
+
 def test_force_replaces_and_resume_and_force_exclude_each_other(reference, tmp_path):
     out = tmp_path / "f.h5"
     out.write_bytes(b"not a results file")
