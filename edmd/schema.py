@@ -241,7 +241,8 @@ class Table:
     (:class:`TableContext`). ``retired``: old key -> why it is gone. ``canonical``:
     ``"effective"`` (every key that applies, declared order, defaults filled in) or
     ``"given"`` (the table as written: an engine table, whose defaults the engine resolves
-    against the whole scene). ``engine``: the engine a registered table belongs to.
+    against the whole scene). ``engine``: the engine a registered table belongs to;
+    ``read_by``: other engines that read it too (LIGGGHTS falls back on ``[lammps]``).
     ``error``: the exception class of its errors (a :class:`SceneError`). ``doc``: a row of
     the docs for a delegated table; ``doc_rows``: more rows.
     """
@@ -256,6 +257,7 @@ class Table:
     retired: Mapping[str, str] = field(default_factory=dict)
     canonical: str = "effective"
     engine: str | None = None
+    read_by: tuple[str, ...] = ()
     error: type = SceneError
     doc_rows: Callable[[], list[tuple[str, str, str, str]]] | None = None
 
@@ -407,8 +409,8 @@ def tables() -> list[Table]:
 
 
 def foreign_tables(engine: str) -> set[str]:
-    """The registered tables that belong to an engine other than ``engine`` (it never reads them)."""
-    return {t.name for t in tables() if t.engine is not None and t.engine != engine}
+    """The registered tables ``engine`` never reads: another engine's, not in its ``read_by``."""
+    return {t.name for t in tables() if t.engine is not None and engine != t.engine and engine not in t.read_by}
 
 
 def differs_only_in_foreign_tables(text_a: str, text_b: str, engine: str) -> list[str] | None:

@@ -164,6 +164,19 @@ def test_a_scene_changed_only_in_another_engines_table_resumes_the_edmd_run(refe
         run_ensemble(edited.varied({"ensemble": {"replicas": 4}}), out, resume=True, quiet=True, log=lambda m: None)
 
 
+
+def test_tables_an_engine_reads_are_never_foreign_to_it():
+    # LIGGGHTS falls back on [lammps]: an edit there changes a LIGGGHTS run, so its resume
+    # must refuse it; EDMD reads neither DEM table
+    from edmd import schema
+    assert schema.foreign_tables("edmd") >= {"lammps", "liggghts"}
+    assert "lammps" not in schema.foreign_tables("liggghts") and "liggghts" in schema.foreign_tables("lammps")
+    a = "[lammps]\ncontact_time = 0.01\n"
+    b = "[lammps]\ncontact_time = 0.003\n"
+    assert schema.differs_only_in_foreign_tables(a, b, "edmd") == ["lammps"]
+    assert schema.differs_only_in_foreign_tables(a, b, "liggghts") is None
+
+
 def test_force_replaces_and_resume_and_force_exclude_each_other(reference, tmp_path):
     out = tmp_path / "f.h5"
     out.write_bytes(b"not a results file")

@@ -140,7 +140,8 @@ def _check_lammps(v: dict, ctx: TableContext) -> None:
 
 
 #: The [lammps] table, declared once: parsing, defaults, the docs' keys (edmd.schema).
-LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", canonical="given",
+LAMMPS_TABLE = register_table(Table("lammps", required=False, engine="lammps", read_by=("liggghts",),
+                                    canonical="given",
                                     error=LammpsSceneError, check=_check_lammps, keys=(
     Key("contact_model", "choice", "hertz", choices=("hertz", "hooke"), doc="the soft-sphere contact law"),
     Key("contact_time", "float", None, gt=0.0, default_doc="one of these two",
