@@ -84,7 +84,8 @@ def _store(path, engine, tc, volumes, seeds, done=None, **table):
                              replicas=reps, taps=taps1 - 1, seeds=seeds, n_particles=30,
                              box_lengths=(4.0, 4.0), metadata=meta) as st:
         for a in amps:
-            for r in range(reps if done is None else done):
+            k = done.get(a, reps) if isinstance(done, dict) else (reps if done is None else done)
+            for r in range(k):
                 st.write_replica(a, r, volumes=volumes[a][r], bulk_volumes=0.9 * volumes[a][r],
                                  kinetic_energy=np.zeros(taps1), events=np.zeros(taps1, np.int64))
     return path
@@ -137,7 +138,7 @@ def test_a_dem_leg_that_does_not_converge_fails(tmp_path):
            for k, tc in enumerate(TCS[:2])]
     (s,) = contact_time_series(ref, dem)
     assert all(v["status"] == "fails" for v in s["verdicts"])
-    assert all(r["state"] == "differs" for r in s["rows"])
+    assert all(r["state"] == "beyond" for r in s["rows"])
 
 
 def test_noise_wider_than_the_resolution_is_cannot_tell_with_the_replicas_that_would_tell(tmp_path):
@@ -155,7 +156,7 @@ def test_noise_wider_than_the_resolution_is_cannot_tell_with_the_replicas_that_w
     r = next(x for x in s["rows"] if x["measure"] == "volume")
     assert r["state"] == "unresolved" and r["replicas_to_resolve"] > 20
     v = next(x for x in s["verdicts"] if "(V)" in x["claim"])
-    assert v["status"] == "cannot tell" and v["holds"] is None and "replicas would tell" in v["detail"]
+    assert v["status"] == "cannot tell" and v["holds"] is None and "replicas for 80 % power" in v["detail"]
 
 
 def test_the_window_is_the_series_common_taps(tmp_path):
@@ -231,16 +232,48 @@ def _constant_offsets(tmp_path, name, z_over_se, amps, n=10):
 
 def test_a_difference_at_one_of_several_amplitudes_must_pass_the_bonferroni_bound(tmp_path):
     # d / se = 2.5 lies above the one-test t (2.26 at 9 degrees of freedom) but below the
-    # Bonferroni bound over three amplitudes (2.93): three amplitudes say "cannot tell", one
-    # amplitude alone says "differs"
+    # Bonferroni bound over three amplitudes (2.93): three amplitudes say "unresolved", one
+    # amplitude alone detects the difference; d = 5e-3 against a tolerance of 1.5e-3 is not
+    # shown beyond it at that error (|d| - t se = 0.5e-3), so the claim cannot be told
     ref, dem = _constant_offsets(tmp_path, "three", 2.5, (4.5, 6.0, 8.0))
     (s,) = contact_time_series(ref, dem, tail=2)
     assert all(r["state"] == "unresolved" for r in s["rows"])
     assert all(r["t_bonferroni"] == pytest.approx(stats.t.ppf(1 - 0.025 / 3, 9)) for r in s["rows"])
     ref, dem = _constant_offsets(tmp_path, "one", 2.5, (6.0,))
     (s,) = contact_time_series(ref, dem, tail=2)
-    assert all(r["state"] == "differs" for r in s["rows"])
-    assert all(v["status"] == "fails" for v in s["verdicts"])
+    assert all(r["state"] == "differs" and r["replicas_to_resolve"] > 10 for r in s["rows"])
+    assert all(v["status"] == "cannot tell" and "difference detected" in v["detail"] for v in s["verdicts"])
+    # eight standard errors (d = 1.6e-2): beyond the tolerance even after the correction
+    ref, dem = _constant_offsets(tmp_path, "far", 8.0, (4.5, 6.0, 8.0))
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert all(r["state"] == "beyond" for r in s["rows"])
+    assert all(v["status"] == "fails" and "beyond 0.3 %" in v["detail"] for v in s["verdicts"])
+
+
+def test_the_replicas_to_tell_give_the_equivalence_test_its_power():
+    # with a true difference of 0 and the returned n, |d| + t se <= tol must hold in ~80 % of
+    # samples (normal d, se shrinking as 1/sqrt(n)); a mistaken n (t se / tol)^2 gives ~0 %
+    from validation.contact_series import _replicas_for_power
+    rng = np.random.default_rng(4)
+    n0, se0, tol = 10, 0.004, 0.0015
+    n = _replicas_for_power(n0, se0, tol)
+    assert n > n0 * (stats.t.ppf(0.975, n0 - 1) * se0 / tol) ** 2      # more than "t se = tol" needs
+    se = se0 * math.sqrt(n0 / n)
+    d = rng.normal(0.0, se, 20000)
+    power = np.mean(np.abs(d) + stats.t.ppf(0.975, n - 1) * se <= tol)
+    assert 0.78 <= power <= 0.86
+
+
+def test_a_measure_cannot_hold_while_an_amplitude_is_pending(tmp_path):
+    # every finished amplitude agrees, but A = 8 has 2 replicas at the stiffest contact
+    seeds = np.arange(10, dtype=np.uint64)
+    base = {a: 45.0 + np.zeros((10, 4)) + np.arange(10)[:, None] * 0.01 for a in (6.0, 8.0)}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    dem = [_store(tmp_path / "l0.h5", "lammps", 1e-2, base, seeds),
+           _store(tmp_path / "l1.h5", "lammps", 3e-3, base, seeds, done={8.0: 2})]
+    (s,) = contact_time_series(ref, dem, tail=2)
+    assert [r["state"] for r in s["rows"]] == ["consistent", "consistent"]
+    assert all(v["status"] == "cannot tell" and "pending" in v["detail"] for v in s["verdicts"])
 
 
 def test_fewer_than_ten_pairs_give_a_provisional_row_and_no_verdict(tmp_path):

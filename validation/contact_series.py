@@ -17,12 +17,23 @@ provisional row, no verdict; fewer than :data:`MIN_PAIRS`, a pending entry):
 
 * **agrees** when the stiffest contact, or every admitted model's t_c -> 0 value, is
   *equivalent* to the reference: |d| + t se <= RESOLUTION x phi (0.3 %; t the 97.5 % Student
-  quantile, n - 1: an equivalence test, so a true difference up to 0.3 % and no more passes);
-* **differs** when the stiffest contact and every admitted model differ, with one sign:
-  |d| > t_B se, t_B Bonferroni-corrected over the amplitudes (the measure fails if any
-  amplitude differs, so its false-alarm rate is held at 5 % overall);
-* otherwise **cannot tell at this size**, with the replicas that would make the p = 1 value
-  equivalent if the true difference were 0 (n (t se / (0.3 % phi))^2).
+  quantile, n - 1: an equivalence test, so a true difference up to 0.3 % and no more passes).
+  Either route is the acceptance's ("at the stiffest contact, or extrapolated"); taking the
+  better of two at most doubles the 2.5 % false-agreement rate of one;
+* **beyond** when the stiffest contact and every admitted model lie beyond the tolerance with
+  one sign: |d| - t_B se > 0.3 % of phi, t_B Bonferroni-corrected over the amplitudes (the
+  measure fails if any amplitude is beyond, so its false-alarm rate stays at 5 % overall);
+* **differs** when they all differ from zero with one sign (|d| > t_B se) but not beyond the
+  tolerance: a difference is detected whose size against 0.3 % this sample cannot tell;
+* otherwise **unresolved**. Both of the last two give "cannot tell at this size", with the
+  replicas that would give the equivalence test 80 % power if the true difference were 0:
+  n ((t + 1.28) se / (0.3 % phi))^2, through whichever route needs fewer (the p = 1/2 model's
+  intercept has the largest error: its weights on the three points have norm 1.39 against
+  0.91 for p = 1).
+
+Where the data reject all three models the stiffest contact is judged alone. A measure holds
+when every amplitude agrees, fails when any is beyond, and cannot tell otherwise, also while
+any amplitude is still pending.
 
 The errors are statistical. A difference that does not vanish as t_c -> 0 (the two laws'
 low-speed ends, the two legs' settled criteria, the timestep's share of e(u) at fixed
@@ -60,12 +71,15 @@ MIN_PAIRS = 3
 VERDICT_PAIRS = 10
 #: the models d = c + s t_c^p of the approach to t_c -> 0 (module doc)
 EXPONENTS = (1.0, 5.0 / 3.0, 0.5)
+#: the normal quantile of 80 % power (one side of a two-sided equivalence margin: Phi^-1(0.9))
+_Z80 = 1.2816
 MEASURES = ("volume", "bulk_volume")
 _WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Engine-table keys that follow from the contact time (not a different contact).
 _DERIVED = ("contact_time", "stiffness", "timestep", "damping_coefficient", "wall_damping_coefficient", "source")
-#: Keys that change a measurement's sampling, not the dynamics (the trajectory is bitwise the
-#: same at any value: tests/test_lammps_bed.py): listed apart, never as a different contact.
+#: Keys that change a measurement's sampling, not the contact (LAMMPS: the trajectory is
+#: bitwise the same at any value, tests/test_lammps_bed.py; LIGGGHTS: its rest checks round
+#: to a multiple of it, docs/lammps.md "Overlap"): listed apart, never as another contact.
 _DIAGNOSTIC = ("overlap_check_every",)
 
 
@@ -91,7 +105,8 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
     Returns ``[{"engine", "contact_times", "paths", "differing_settings", "tail_taps",
     "rows": [{"amplitude", "measure", "n", "phi_reference", "differences",
     "differences_se", "extrapolated", "extrapolated_se", "relative", "relative_se",
-    "slope", "slope_se", "worst_residual_sigma", "line_fits", "agrees"}], "pending": [{"amplitude",
+    "slope", "slope_se", "worst_residual_sigma", "line_fits", "stiffest", "models", "state",
+    "replicas_to_resolve"}], "pending": [{"amplitude",
     "measure", "complete"}], "verdicts"}]``; ``complete`` is the number of the paired seeds each
     store (the reference, then the series softest first) has finished.
     """
@@ -147,17 +162,29 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
                     "reference": str(reference), "reference_engine": ref.engine,
                     "differing_settings": differing, "differing_diagnostics": diagnostics, "tail_taps": t, "paired_seeds": len(seeds),
                     "capped": [settling_counts(r) for r in [ref] + [m[2] for m in members]],
-                    "rows": rows, "pending": pending, "verdicts": _verdicts(engine, ref.engine, rows)})
+                    "rows": rows, "pending": pending, "verdicts": _verdicts(engine, ref.engine, rows, pending)})
     return out
 
 
 def _estimate(d: float, se: float, n: int, phi: float, t_b: float) -> dict:
     """One estimate of the paired difference judged: equivalent (|d| + t se <= 0.3 % phi),
-    differs (|d| > t_B se, t_B Bonferroni over the amplitudes), or neither."""
+    differs (|d| > t_B se, t_B Bonferroni over the amplitudes), beyond (|d| - t_B se > 0.3 % phi)."""
     t = float(stats.t.ppf(0.975, n - 1))
     tol = RESOLUTION * abs(phi)
     return {"difference": d, "se": se, "equivalent": bool(abs(d) + t * se <= tol),
-            "differs": bool(abs(d) > t_b * se), "sign": int(np.sign(d))}
+            "differs": bool(abs(d) > t_b * se), "beyond": bool(abs(d) - t_b * se > tol),
+            "sign": int(np.sign(d))}
+
+
+def _replicas_for_power(n: int, se: float, tol: float) -> int:
+    """Replicas m at which the equivalence test |d| + t_(m-1) se_m <= tol passes a true
+    difference of 0 with 80 % power, se_m = se sqrt(n / m): m = n ((t + z) se / tol)^2,
+    iterated because t falls with m."""
+    m = n
+    for _ in range(6):
+        t = float(stats.t.ppf(0.975, max(m, 2) - 1))
+        m = max(2, math.ceil(n * ((t + _Z80) * se / tol) ** 2))
+    return m
 
 
 def _row(a, meas, fits: dict, phi_ref: float, *, dropped: int, amplitudes: int) -> dict:
@@ -172,16 +199,24 @@ def _row(a, meas, fits: dict, phi_ref: float, *, dropped: int, amplitudes: int) 
         models[q] = dict(_estimate(f.difference, f.difference_se, n, phi_ref, t_b),
                          worst_residual_sigma=f.worst_residual_sigma, admitted=admitted)
     admitted = [m for m in models.values() if m["admitted"]]
+    every = [stiff] + admitted
+    one_sign = all(m["sign"] == stiff["sign"] for m in admitted)
     if n < VERDICT_PAIRS:
         state = "provisional"
     elif stiff["equivalent"] or (admitted and all(m["equivalent"] for m in admitted)):
         state = "consistent"
-    elif stiff["differs"] and all(m["differs"] and m["sign"] == stiff["sign"] for m in admitted):
+    elif one_sign and all(m["beyond"] for m in every):
+        state = "beyond"
+    elif one_sign and all(m["differs"] for m in every):
         state = "differs"
     else:
         state = "unresolved"
     tol = RESOLUTION * abs(phi_ref)
-    need = None if state in ("consistent", "differs") else math.ceil(n * (t * lin.difference_se / tol) ** 2)
+
+    def replicas(se):       # the equivalence test's 80 % power at a true difference of 0
+        return _replicas_for_power(n, se, tol)
+    routes = [replicas(stiff["se"])] + ([replicas(max(m["se"] for m in admitted))] if admitted else [])
+    need = None if state in ("consistent", "beyond") else min(routes)
     return {"amplitude": a, "measure": meas, "n": n, "dropped": dropped, "phi_reference": phi_ref,
             "differences": list(lin.differences), "differences_se": list(lin.differences_se),
             "extrapolated": lin.difference, "extrapolated_se": lin.difference_se,
@@ -197,7 +232,7 @@ def _pct(r, d, se=None):
     return v if se is None else f"{v} ± {100 * se / r['phi_reference']:.2f}"
 
 
-def _verdicts(engine, ref_engine, rows):
+def _verdicts(engine, ref_engine, rows, pending_all=()):
     verdicts = []
     for meas in MEASURES:
         rs = [r for r in rows if r["measure"] == meas]
@@ -205,21 +240,31 @@ def _verdicts(engine, ref_engine, rows):
             continue
         def at(state):
             return [r for r in rs if r["state"] == state]
-        differs, unresolved, provisional = at("differs"), at("unresolved"), at("provisional")
+        beyond, differs, unresolved, provisional = at("beyond"), at("differs"), at("unresolved"), at("provisional")
+        pending = [p for p in pending_all if p["measure"] == meas]
         parts = []
-        if differs:
-            parts.append("differs at " + ", ".join(
+        if beyond:
+            parts.append("beyond 0.3 % at " + ", ".join(
                 f"A = {r['amplitude']:g} (stiffest {_pct(r, r['stiffest']['difference'], r['stiffest']['se'])} %, "
-                f"t_c -> 0 {_pct(r, r['extrapolated'], r['extrapolated_se'])} %)" for r in differs))
+                f"t_c -> 0 {_pct(r, r['extrapolated'], r['extrapolated_se'])} %)" for r in beyond))
+        if differs:
+            parts.append("a difference detected, its size against 0.3 % not told, at " + ", ".join(
+                f"A = {r['amplitude']:g} (stiffest {_pct(r, r['stiffest']['difference'], r['stiffest']['se'])} %, "
+                f"t_c -> 0 {_pct(r, r['extrapolated'], r['extrapolated_se'])} %; "
+                f"~{r['replicas_to_resolve']} replicas would tell)" for r in differs))
         if unresolved:
             parts.append("neither shown equivalent within 0.3 % nor different at " + ", ".join(
                 f"A = {r['amplitude']:g} (t_c -> 0 {_pct(r, r['extrapolated'], r['extrapolated_se'])} %; "
-                f"~{r['replicas_to_resolve']} replicas would tell if the true difference were 0)"
+                f"~{r['replicas_to_resolve']} replicas for 80 % power if the true difference were 0)"
                 for r in unresolved))
         if provisional:
             parts.append(f"fewer than {VERDICT_PAIRS} pairs (provisional, no verdict) at "
                          + ", ".join(f"A = {r['amplitude']:g} ({r['n']} pairs)" for r in provisional))
-        status = "fails" if differs else ("cannot tell" if unresolved or provisional else "holds")
+        if pending:
+            parts.append(f"still pending (fewer than {MIN_PAIRS} pairs) at "
+                         + ", ".join(f"A = {p['amplitude']:g}" for p in pending))
+        status = ("fails" if beyond else
+                  "cannot tell" if differs or unresolved or provisional or pending else "holds")
         verdicts.append({"claim": f"{engine} at its stiffest contact, or at t_c -> 0 under every admitted model, "
                                   f"is equivalent to {ref_engine} within 0.3 % ({_WORD[meas]})",
                          "status": status, "holds": None if status == "cannot tell" else status == "holds",
@@ -228,7 +273,7 @@ def _verdicts(engine, ref_engine, rows):
 
 
 def _capped_line(s) -> str | None:
-    """'capped measurements: edmd 0/90, t_c = 0.01 8/90, ...' (tap 0 excluded), or None."""
+    """'... edmd 0/120, t_c = 0.01 8/90, ...' (analysis.io.settling_counts of each store), or None."""
     cells = []
     for label, counts in zip([s["reference_engine"]] + [f"t_c = {tc:g}" for tc in s["contact_times"]],
                              s.get("capped", [])):
@@ -236,7 +281,8 @@ def _capped_line(s) -> str | None:
             k = sum(c["unsettled"] for c in counts.values())
             n = sum(c["measured"] for c in counts.values())
             cells.append(f"{label} {k}/{n}")
-    return ("Measurements that reached the interval cap unsettled (all taps): " + ", ".join(cells) + "."
+    return ("Measurements that reached the interval cap unsettled: " + ", ".join(cells)
+            + f" ({s['reference_engine']} counts its prepared beds too, the DEM legs their taps only)."
             if cells else None)
 
 
@@ -252,9 +298,11 @@ def series_markdown(series: list[dict]) -> list[str]:
                   "replica for p = 1, 5/3 and 1/2; a model whose curvature contrast the data reject "
                   "(residual beyond the Student t bound, in the 'curvature' column) is not admitted "
                   "(in brackets). **agrees**: the stiffest contact, or every admitted model, is equivalent "
-                  "within 0.3 % of φ (|Δφ| + t se <= 0.3 %; t Student 97.5 %); **DIFFERS**: the stiffest "
-                  "and every admitted model differ with one sign (|Δφ| > t se, t Bonferroni-corrected "
-                  f"over the amplitudes); fewer than {VERDICT_PAIRS} pairs: provisional. The errors are "
+                  "within 0.3 % of φ (|Δφ| + t se <= 0.3 %; t Student 97.5 %); **DIFFERS beyond 0.3 %**: "
+                  "the stiffest and every admitted model lie beyond it with one sign (|Δφ| − t se > 0.3 %, "
+                  "t Bonferroni-corrected over the amplitudes); **differs**: they all differ from zero "
+                  "(|Δφ| > t se) but not shown beyond 0.3 %; replicas: for the equivalence test's 80 % power "
+                  f"at a true difference of 0; fewer than {VERDICT_PAIRS} pairs: provisional. The errors are "
                   "statistical: what does not vanish as t_c -> 0 (the laws' low-speed ends, the settled "
                   "criteria, the timestep's share of e(u)) is in every estimate alike.", ""]
         if s["differing_settings"]:
@@ -262,7 +310,7 @@ def series_markdown(series: list[dict]) -> list[str]:
                          + "; ".join(f"{k} = {v}" for k, v in s["differing_settings"].items()) + ".")
             lines.append("")
         if s.get("differing_diagnostics"):
-            lines.append("Measurement settings that differ (the trajectory is the same at any value): "
+            lines.append("Measurement settings that differ (not the contact; docs/lammps.md, \"Overlap\"): "
                          + "; ".join(f"{k} = {v}" for k, v in s["differing_diagnostics"].items()) + ".")
             lines.append("")
         capped = _capped_line(s)
@@ -280,7 +328,8 @@ def series_markdown(series: list[dict]) -> list[str]:
                 models.append(v if m["admitted"] else f"[{v}]")
             line = ("—" if not math.isfinite(r["worst_residual_sigma"]) else
                     f"{r['worst_residual_sigma']:.2g} σ" + ("" if r["line_fits"] else " (rejected)"))
-            verdict = {"consistent": "agrees", "differs": "DIFFERS", "provisional": "provisional",
+            verdict = {"consistent": "agrees", "beyond": "DIFFERS beyond 0.3 %", "provisional": "provisional",
+                       "differs": f"differs; size not told (~{r['replicas_to_resolve']} replicas)",
                        "unresolved": f"cannot tell (~{r['replicas_to_resolve']} replicas)"}[r["state"]]
             lines.append(f"| {r['amplitude']:g} | {_WORD[r['measure']]} | {r['n']} | " + " | ".join(cells + models)
                          + f" | {format_value(100 * r['relative'], 100 * r['relative_se'])} % | {line} | {verdict} |")

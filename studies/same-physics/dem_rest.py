@@ -8,7 +8,10 @@ The DEM legs end a tap's interval once the kinetic energy per sphere is below
 beds of ``tc1e-2.toml``'s replica seeds) in LAMMPS at t_c = 1e-2 with no early end, samples
 V, the bulk volume and the kinetic energy every 0.5 time units until the kinetic energy per
 sphere falls below 1e-8 (or the 150-unit cap), and reports for each bound 1e-5 ... 1e-8 when
-it is first reached and how far V and the bulk volume then are from their values at 1e-8.
+it is first reached and how far V and the bulk volume then are from their values at 1e-8
+(``end_at_rest`` false: the cap came first, and the reference is the capped state). Each tap
+starts from the previous one's state at 1e-8: what a looser bound does over several taps is
+measured by the study's paired runs at both bounds, not here.
 Writes ``dem-rest/curves.json`` (every sample) and ``dem-rest/summary.json``; each
 (amplitude, replica) is kept as it finishes and skipped when rerun.
 """
@@ -67,7 +70,9 @@ def summarise(rows: list[list[float]]) -> list[dict]:
         end = rs[-1]
         for bound in BOUNDS:
             hit = next((r for r in rs if r[4] < bound), None)
+            # the reference is the state at 1e-8, or the cap's when 1e-8 was never reached
             out.append({"tap": tap, "bound": bound, "end_time": end[1], "end_kinetic_energy": end[4],
+                        "end_at_rest": bool(end[4] < BOUNDS[-1]),
                         "time": None if hit is None else hit[1],
                         "volume_rel": None if hit is None else hit[2] / end[2] - 1.0,
                         "bulk_rel": None if hit is None else hit[3] / end[3] - 1.0})
