@@ -76,7 +76,8 @@ _Z80 = 1.2816
 MEASURES = ("volume", "bulk_volume")
 _WORD = {"volume": "V", "bulk_volume": "bulk V"}
 #: Engine-table keys that follow from the contact time (not a different contact).
-_DERIVED = ("contact_time", "stiffness", "timestep", "damping_coefficient", "wall_damping_coefficient", "source")
+_DERIVED = ("contact_time", "stiffness", "timestep", "damping_coefficient", "wall_damping_coefficient", "source",
+            "youngs_modulus")      # LIGGGHTS' stiffness
 #: Keys that change a measurement's sampling, not the contact (LAMMPS: the trajectory is
 #: bitwise the same at any value, tests/test_lammps_bed.py; LIGGGHTS: its rest checks round
 #: to a multiple of it, docs/lammps.md "Overlap"): listed apart, never as another contact.
