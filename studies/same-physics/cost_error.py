@@ -21,6 +21,7 @@ import numpy as np
 
 from analysis.render import format_value
 from analysis.store import open_results
+from validation.contact_series import VERDICT_PAIRS
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -85,7 +86,7 @@ def _errors(series: dict | None, tc: float) -> dict:
                 if k is None:
                     continue
                 d, se = r["differences"][k], r["differences_se"][k]
-            cells.append((r["amplitude"], 100 * d / r["phi_reference"], 100 * se / r["phi_reference"]))
+            cells.append((r["amplitude"], 100 * d / r["phi_reference"], 100 * se / r["phi_reference"], r["n"]))
         if cells:
             out[m] = cells
     return out
@@ -113,7 +114,9 @@ def table() -> tuple[list[str], dict]:
         cells = row["errors"].get(m)
         if not cells:
             return "pending" if row["engine"] != "edmd" else "reference"
-        return ", ".join(f"{c[1]:+.2f} ± {c[2]:.2f}" for c in cells)
+        pairs = min(c[3] for c in cells)
+        note = f" ({pairs} pairs: provisional)" if pairs < VERDICT_PAIRS else ""
+        return ", ".join(f"{c[1]:+.2f} ± {c[2]:.2f}" for c in cells) + note
 
     amps = sorted({c[0] for r in rows for cells in r["errors"].values() for c in cells})
     lines = ["| engine | t_c (sqrt(a/g)) | events or steps per settled tap (± s.e., taps) | CPU s per event or step "
@@ -138,7 +141,8 @@ def main() -> int:
             "Written by `python studies/same-physics/cost_error.py` from the study's stores, "
             "`compare-lammps/`, `compare-liggghts/` and `benchmarks/results/engines-contact-times.json`. "
             "Δφ/φ: the paired difference to EDMD (DEM minus EDMD, taps 2-3 of each replica) ± its "
-            "standard error, at each amplitude. CPU s per settled tap = the store's mean count per tap "
+            "standard error, at each amplitude, over the replicas complete at every contact time of "
+            "the leg (the series' pairs: fewer than 10 is provisional). CPU s per settled tap = the store's mean count per tap "
             "x the benchmark's CPU s per count (one bed, one run, every engine on the same machine "
             "minute).", ""]
     (HERE / "cost-error.md").write_text("\n".join(head + lines) + "\n", encoding="utf-8")
