@@ -3,6 +3,7 @@
     python studies/same-physics/pulse.py                       # chains, then 5 beds x A = 4.5, 6, 8
     python studies/same-physics/pulse.py --part chain
     python studies/same-physics/pulse.py --part bed --replicas 0,1 --amplitudes 4.5
+    python studies/same-physics/pulse.py --part scan
 
 A DEM leg converges to an event-driven one as t_c -> 0 only where every collision is binary:
 where the contact is over before the next one starts. A tap is not such a collision. The tapped
@@ -29,6 +30,10 @@ Two measurements:
   rule, ``[restitution] t_c``; the same prepared bed). V, the bulk volume and the energy are sampled
   every 0.05 time units for 1.5 A time units after the tap: the fraction of the tap's energy
   dissipated by t = 0.25, 1 and 1.5 A, and the largest rise of the bulk volume.
+
+* ``scan``: the bed's tap in EDMD under the table made elastic within t_c = 1e-7 ... 1e-4
+  (``SCAN_TC``), the same beds: the window at which the rule dissipates what the DEM tap does
+  (``pulse/scan.json``; ``matched/`` runs the ensemble at that window).
 
 Writes ``pulse/chain.json``, ``pulse/bed.json`` (every sample; each (t_c, replica, A) kept as it
 finishes and skipped when rerun), ``pulse/summary.json`` and ``pulse/pulse.png``.
@@ -61,6 +66,7 @@ REST_KE = 1e-6         # per sphere: the DEM legs' settled bound
 REST_CAP = 40.0
 REST_CHECK = 0.5
 RECENT_TC = 1e-3       # the Luding-McNamara window of the "edmd recent" variant (edmd-recent1e-3.toml)
+SCAN_TC = (1e-7, 3e-7, 5e-7, 1e-6, 3e-6, 1e-5, 1e-4)   # the windows of the scan: which t_c dissipates what the DEM tap does
 
 
 # ---------------------------------------------------------------- the chain ---------------
@@ -104,9 +110,9 @@ def _sample(t: float, volume: float, bulk: float, kinetic: float, potential: flo
     return [t, volume, bulk, kinetic, potential]
 
 
-def _recent(law: Restitution) -> Restitution:
-    """The study's table made elastic within RECENT_TC of either sphere's last collision."""
-    return Restitution.from_mapping({**law.to_mapping(), "t_c": RECENT_TC})
+def _recent(law: Restitution, t_c: float = RECENT_TC) -> Restitution:
+    """The study's table made elastic within t_c of either sphere's last collision."""
+    return Restitution.from_mapping({**law.to_mapping(), "t_c": t_c})
 
 
 def edmd_bed(scene: Scene, replica: int, amplitude: float, law: Restitution | None = None) -> list[list[float]]:
@@ -193,6 +199,22 @@ def run_bed(replicas, amplitudes, path: Path) -> dict:
     return beds
 
 
+def run_scan(replicas, amplitudes, path: Path) -> dict:
+    """EDMD taps of the prepared beds under the table made elastic within each t_c of SCAN_TC:
+    the window at which the rule's tap dissipates what the DEM's does (``scan.json``)."""
+    beds = json.loads(path.read_text()) if path.exists() else {}
+    scene = Scene.load(HERE / SCENES["1e-2"])
+    for a in amplitudes:
+        for r in replicas:
+            for tc in SCAN_TC:
+                key = f"edmd t_c={tc:g} A={a:g} replica={r}"
+                if key not in beds:
+                    beds[key] = {"rows": edmd_bed(scene, r, a, _recent(scene.make_restitution(), tc))}
+                    path.write_text(json.dumps(beds) + "\n")
+                print(key, json.dumps(bed_stats(beds[key]["rows"])), flush=True)
+    return beds
+
+
 def summarise_beds(beds: dict) -> dict:
     """Per amplitude and engine: mean +- s.e. over replicas of each statistic, and the paired
     difference DEM - EDMD on the same replicas."""
@@ -221,12 +243,12 @@ def _mean_se(x: np.ndarray) -> list[float]:
     return [float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")]
 
 
-def plot(chain: dict | None, beds: dict | None, path: Path) -> None:
+def plot(chain: dict | None, beds: dict | None, path: Path, scan: dict | None = None) -> None:
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig, axes = plt.subplots(1, 3 if scan else 2, figsize=(16.5 if scan else 11, 4.2), constrained_layout=True)
     ax = axes[0]
     if chain:
         rows = chain_table(chain)
@@ -264,13 +286,35 @@ def plot(chain: dict | None, beds: dict | None, path: Path) -> None:
         ax.set_title(f"one tap of a bed at rest (N = 250), mean over beds, sampled every {SAMPLE:g}", fontsize=9)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=6.5, ncol=1)
+    if scan:
+        ax = axes[2]
+        for a, color in zip(("4.5", "6", "8"), ("tab:blue", "tab:orange", "tab:green")):
+            per = scan.get(a, {})
+            tcs = sorted(float(e.split("=")[1]) for e in per if e.startswith("edmd t_c="))
+            if not tcs:
+                continue
+            m = np.array([per[f"edmd t_c={tc:g}"]["dissipated_0.25"] for tc in tcs])
+            ax.errorbar(tcs, m[:, 0], m[:, 1], fmt="o-", color=color, ms=4, capsize=2,
+                        label=f"A = {a}: EDMD, elastic within t_c")
+            for engine, ls in (("edmd", "-"), ("lammps 1e-3", "--")):
+                if engine in per:
+                    y, e = per[engine]["dissipated_0.25"]
+                    ax.axhspan(y - e, y + e, color=color, alpha=0.12)
+                    ax.axhline(y, ls=ls, color=color, lw=1,
+                               label=f"A = {a}: {'plain EDMD' if engine == 'edmd' else 'LAMMPS t_c = 1e-3'}")
+        ax.set_xscale("log")
+        ax.set_xlabel(r"window of the elastic repeat collision, t_c  [$\sqrt{a/g}$]")
+        ax.set_ylabel("fraction of the tap's energy dissipated by t = 0.25  [1]")
+        ax.set_title("EDMD's tap made elastic for repeat collisions within t_c (5 beds, mean ± s.e.)", fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=6.5, ncol=1)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("chain", "bed", "both"), default="both")
+    ap.add_argument("--part", choices=("chain", "bed", "both", "scan"), default="both")
     ap.add_argument("--amplitudes", default="4.5,6,8")
     ap.add_argument("--replicas", default="0,1,2,3,4")
     args = ap.parse_args(argv)
@@ -280,11 +324,17 @@ def main(argv=None) -> int:
         chain_path.write_text(json.dumps(run_chain(), indent=1) + "\n")
     if args.part in ("bed", "both"):
         run_bed([int(x) for x in args.replicas.split(",")], [float(x) for x in args.amplitudes.split(",")], bed_path)
+    scan_path = OUT / "scan.json"
+    if args.part == "scan":
+        run_scan([int(x) for x in args.replicas.split(",")], [float(x) for x in args.amplitudes.split(",")], scan_path)
     chain = json.loads(chain_path.read_text()) if chain_path.exists() else None
     beds = json.loads(bed_path.read_text()) if bed_path.exists() else None
-    summary = {"chain": chain_table(chain) if chain else None, "bed": summarise_beds(beds) if beds else None}
+    scan = json.loads(scan_path.read_text()) if scan_path.exists() else None
+    summary = {"chain": chain_table(chain) if chain else None, "bed": summarise_beds(beds) if beds else None,
+               "scan": summarise_beds({**scan, **{k: v for k, v in beds.items() if k.startswith(("edmd A=", "lammps 1e-3 "))}})
+               if scan and beds else None}
     (OUT / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    plot(chain, beds, OUT / "pulse.png")
+    plot(chain, beds, OUT / "pulse.png", summary["scan"])
     if chain:
         for row in summary["chain"]:
             print("chain", json.dumps(row))
