@@ -253,10 +253,10 @@ def test_a_difference_at_one_of_several_amplitudes_must_pass_the_bonferroni_boun
 def test_the_replicas_to_tell_give_the_equivalence_test_its_power():
     # with a true difference of 0 and the returned n, |d| + t se <= tol must hold in ~80 % of
     # samples (normal d, se shrinking as 1/sqrt(n)); a mistaken n (t se / tol)^2 gives ~0 %
-    from validation.contact_series import _replicas_for_power
+    from validation.contact_series import replicas_for_power
     rng = np.random.default_rng(4)
     n0, se0, tol = 10, 0.004, 0.0015
-    n = _replicas_for_power(n0, se0, tol)
+    n = replicas_for_power(n0, se0, tol)
     assert n > n0 * (stats.t.ppf(0.975, n0 - 1) * se0 / tol) ** 2      # more than "t se = tol" needs
     se = se0 * math.sqrt(n0 / n)
     d = rng.normal(0.0, se, 20000)

@@ -172,6 +172,12 @@ def _vols(rng, amps=(1.0, 2.0, 3.0), reps=20, taps=4):
     return {a: 40.0 + a + rng.normal(0, 0.5, (reps, taps + 1)) for a in amps}
 
 
+def _scene_warnings(res):
+    """The warnings but the one about paired seeds with different beds (these stores' volumes
+    are independent draws on the same seeds)."""
+    return [w for w in res["warnings"] if "prepared beds differ" not in w]
+
+
 def test_different_scenes_refused_naming_every_difference(tmp_path):
     rng = np.random.default_rng(20)
     a = make_store(tmp_path / "a.h5", _vols(rng), engine="edmd", scene_text=_scene())
@@ -195,11 +201,11 @@ def test_different_scenes_refused_naming_every_difference(tmp_path):
         assert not (tmp_path / f"out_{what}" / "comparison.json").exists()
         if what != "law":
             res = EngineComparison(a, b, allow_different=True).run().results
-            assert res["scene_differences"] and len(res["warnings"]) == 1
+            assert res["scene_differences"] and len(_scene_warnings(res)) == 1
             continue
         # allowed: compared, with the differences as warnings in the results and both reports
         res = write_comparison(a, b, tmp_path / f"out_{what}", allow_different=True)
-        assert res["scene_differences"] and len(res["warnings"]) == 1
+        assert res["scene_differences"] and len(_scene_warnings(res)) == 1
         assert "different scenes, compared anyway" in res["warnings"][0]
         md = (tmp_path / f"out_{what}" / "comparison.md").read_text()
         html = (tmp_path / f"out_{what}" / "comparison.html").read_text()
@@ -214,7 +220,7 @@ def test_engine_specific_tables_and_seed_are_not_the_protocol(tmp_path):
     b = make_store(tmp_path / "b.h5", _vols(rng), engine="lammps",
                    scene_text=_scene(seed=99, lammps={"contact_time": 0.01, "restitution": 0.8}))
     res = EngineComparison(a, b).run().results
-    assert res["scene_differences"] == [] and res["warnings"] == [] and res["scene_notes"] == []
+    assert res["scene_differences"] == [] and _scene_warnings(res) == [] and res["scene_notes"] == []
     # a scene text that is not TOML, or has no protocol in it: the headers are still compared
     for name, text, why in (("c", "[system\nn = ", "not TOML"), ("d", "# test\n", "no protocol keys")):
         c = make_store(tmp_path / f"{name}.h5", _vols(rng), engine="lammps", scene_text=text)
@@ -341,3 +347,46 @@ def test_compare_takes_any_number_of_stores_the_first_against_each_other(tmp_pat
     # every file is checked before any work
     rc = main(["compare", str(a), str(b), str(tmp_path / "none.h5"), "-o", str(tmp_path / "bad")])
     assert rc == 2 and "results file C" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+
+
+def _row(amplitude, n, d, se, phi=0.6):
+    from validation.compare import MeasureComparison
+    nan = float("nan")
+    return MeasureComparison(amplitude=amplitude, measure="volume", n_a=n, n_b=n, mean_volume_a=nan,
+                             se_volume_a=nan, mean_volume_b=nan, se_volume_b=nan, mean_phi_a=phi,
+                             se_phi_a=nan, mean_phi_b=phi + d, se_phi_b=nan, relative_difference_volume=nan,
+                             relative_difference_phi=nan, phi_difference_sigma=nan, ks_distance=nan,
+                             ks_eps_star=nan, paired_n=n, paired_phi_difference=d, paired_phi_difference_se=se)
+
+
+def test_the_paired_equivalence_verdict_holds_fails_or_says_how_many_pairs_would_tell():
+    """0.3 % of phi = 0.6 is 0.0018: |d| + t se below it holds, |d| - t_B se above it fails,
+    between them (or with fewer than 10 pairs) no power, with the pairs for 80 % power."""
+    from scipy import stats
+    from validation.compare import _paired_equivalence
+    from validation.contact_series import replicas_for_power
+    t70 = stats.t.ppf(0.975, 69)
+    assert _paired_equivalence([_row(4.5, 70, 0.0005, 0.0012 / t70), _row(6, 70, -0.0002, 0.0004)])[0] == "holds"
+    status, detail = _paired_equivalence([_row(4.5, 70, 0.0005, 0.0004), _row(6, 70, 0.006, 0.001)])
+    assert status == "fails" and detail.startswith("beyond at A = 6: +1.00 ± 0.17 %")
+    status, detail = _paired_equivalence([_row(4.5, 10, 0.0010, 0.0012)])
+    assert status == "no power" and f"~{replicas_for_power(10, 0.0012, 0.0018)} pairs for 80 % power" in detail
+    status, detail = _paired_equivalence([_row(4.5, 9, 0.0, 1e-5), _row(6, 70, 0.0, 1e-5)])
+    assert status == "no power" and "fewer than 10 pairs at A = 4.5 (9 pairs)" in detail and "equivalent at A = 6" in detail
+
+
+def test_pairs_on_the_same_seeds_are_called_the_same_beds_only_when_tap_0_agrees(tmp_path):
+    """A DEM leg loads the EDMD bed (tap 0 equal): same beds. A run whose law also acts in the
+    preparation starts from another bed on the same seed: named, and warned about."""
+    rng = np.random.default_rng(5)
+    va = {a: 40.0 + rng.normal(0, 0.5, (12, 4)) for a in (1.0, 2.0)}
+    vb = {a: np.column_stack([v[:, 0], v[:, 1:] + 0.1]) for a, v in va.items()}    # the same tap 0
+    vc = {a: v + 0.1 for a, v in va.items()}                                         # another bed
+    a = make_store(tmp_path / "a.h5", va, engine="edmd")
+    same = EngineComparison(a, make_store(tmp_path / "b.h5", vb, engine="lammps"), tail=2).run().results
+    other = EngineComparison(a, make_store(tmp_path / "c.h5", vc, engine="lammps"), tail=2).run().results
+    assert same["same_beds"] and not any("prepared beds differ" in w for w in same["warnings"])
+    assert any(v["claim"].startswith("paired replicas (same beds)") for v in same["verdicts"])
+    assert not other["same_beds"] and any("prepared beds differ" in w for w in other["warnings"])
+    claims = [v["claim"] for v in other["verdicts"] if v["claim"].startswith("paired")]
+    assert len(claims) == 4 and all(c.startswith("paired replicas (same seeds, different beds)") for c in claims)

@@ -12,9 +12,15 @@ both volume measures (the paper's V and the bulk Lx Ly 2<z>):
   99 % critical value eps*(n1, n2) (:func:`analysis.ks.eps_star`, ``method="exact"``); a
   claim of compatibility whose eps* exceeds :data:`analysis.ks.NO_POWER_EPS` (0.5) is
   reported as **no power**, not "holds" (a rejection stands at any n);
-* for the replica seeds both files hold (the same prepared beds: paired replicas, e.g. a
+* for the replica seeds both files hold (paired replicas: the same prepared beds, e.g. a
   LAMMPS leg run on the first replicas of an EDMD ensemble), the paired difference of the
-  per-replica means with its standard error;
+  per-replica means with its standard error, judged twice: within 2 sigma, and *equivalent*
+  within 0.3 % of phi (the contact-time series' equivalence test,
+  :func:`validation.contact_series.judge_difference`: |d| + t se <= 0.3 % phi with at least
+  10 pairs; "no power", with the replicas that would tell, when it can be neither shown
+  equivalent nor beyond). Pairs whose tap-0 volumes differ (a law that also acts in the
+  preparation prepares another bed on the same seed) are named "same seeds, different beds"
+  and warned about: in substance they are independent samples;
 * across amplitudes, the Spearman rank correlation of the two <phi>(A) trends with its
   exact permutation p-value (:func:`analysis.exact.spearman_exact`: all n! orderings for
   n <= 8); "no power" when even a perfect ranking could not reach p <= alpha (n <= 5 at
@@ -62,7 +68,8 @@ from analysis.render import (Cell, Section, Table, columns_table, figure, format
 from analysis.store import open_results
 from edmd.snapshots import snapshot_dir_for
 
-from .contact_series import contact_time_series, plot_series, series_markdown
+from .contact_series import (RESOLUTION, VERDICT_PAIRS, contact_time_series, judge_difference, plot_series,
+                             replicas_for_power, series_markdown)
 from .structure import structure as measure_structure
 
 try:
@@ -183,6 +190,51 @@ class MeasureComparison:
     paired_phi_difference_se: float = math.nan
 
 
+def _same_beds(ra, rb, amps, pair_a, pair_b) -> bool:
+    """Whether the replicas paired by seed start from the same prepared bed: their tap-0 V and
+    bulk volume agree to 1e-9 wherever both are complete (a DEM leg loads the EDMD bed; a run
+    whose law also acts in the preparation prepares another bed on the same seed)."""
+    for a in amps:
+        for get in ("volumes", "bulk_volumes"):
+            x, y = getattr(ra, get)(a)[pair_a, 0], getattr(rb, get)(a)[pair_b, 0]
+            ok = np.isfinite(x) & np.isfinite(y)
+            if not np.allclose(x[ok], y[ok], rtol=1e-9, atol=0.0):
+                return False
+    return True
+
+
+def _paired_equivalence(rows) -> tuple[str, str]:
+    """Status and detail of "the paired mean phi difference is within RESOLUTION of phi" over
+    ``rows`` (one measure, every amplitude): holds when every amplitude has VERDICT_PAIRS pairs
+    and passes the equivalence test; fails when one lies beyond it (Bonferroni over the
+    amplitudes, as the contact-time series judges); otherwise no power, with the replicas that
+    would give the test 80 % power at a true difference of 0."""
+    beyond, short, need, passed = [], [], [], []
+    for r in rows:
+        n, d, se = r.paired_n, r.paired_phi_difference, r.paired_phi_difference_se
+        pct = f"A = {r.amplitude:g}: {100 * d / r.mean_phi_a:+.2f} ± {100 * se / r.mean_phi_a:.2f} %"
+        if n < VERDICT_PAIRS or not math.isfinite(se):
+            short.append(f"A = {r.amplitude:g} ({n} pairs)")
+            continue
+        t_b = float(stats.t.ppf(1.0 - 0.025 / max(1, len(rows)), n - 1))
+        judged = judge_difference(d, se, n, r.mean_phi_a, t_b)
+        if judged["beyond"]:
+            beyond.append(pct)
+        elif judged["equivalent"]:
+            passed.append(pct)
+        else:
+            need.append(f"{pct}, ~{replicas_for_power(n, se, RESOLUTION * abs(r.mean_phi_a))} pairs for 80 % power "
+                        "at a true difference of 0")
+    if beyond:
+        return "fails", "beyond at " + "; ".join(beyond)
+    if not short and not need:
+        return "holds", "at every amplitude (" + "; ".join(passed) + ")"
+    parts = (["cannot tell at this size: " + "; ".join(need)] if need else []) + (
+        [f"fewer than {VERDICT_PAIRS} pairs at " + ", ".join(short)] if short else []) + (
+        ["equivalent at " + "; ".join(passed)] if passed else [])
+    return "no power", "; ".join(parts)
+
+
 class EngineComparison:
     """Compare two results files; the constructor stores, :meth:`run` computes."""
 
@@ -228,6 +280,11 @@ class EngineComparison:
         pair_a = np.array([ia[int(x)] for x in common], dtype=np.int64)
         pair_b = np.array([ib[int(x)] for x in common], dtype=np.int64)
         paired = len(common) >= 2
+        same_beds = paired and _same_beds(ra, rb, amps, pair_a, pair_b)
+        if paired and not same_beds:
+            warnings.append(f"{self.a_path} and {self.b_path} share replica seeds, but their prepared beds "
+                            "differ (tap 0's volumes): the paired differences pair seeds, not beds, and are "
+                            "in substance those of independent samples")
         nv = ra.n_particles * math.pi / 6.0
         rows: list[MeasureComparison] = []
         hist: dict = {}
@@ -268,7 +325,7 @@ class EngineComparison:
                     row.paired_n, row.paired_phi_difference, row.paired_phi_difference_se = nd, md, sd
                 rows.append(row)
                 hist[(a, m)] = (fa, fb)
-        verdicts, spearman = self._verdicts(rows, amps, labels, paired)
+        verdicts, spearman = self._verdicts(rows, amps, labels, paired, same_beds)
         structure = self._structure(amps, taps)
         for a, st in structure.items():
             peaks_agree = bool(abs(st["first_peak_a"] - st["first_peak_b"]) <= 2 * st["bin_width"] + 1e-12)
@@ -288,7 +345,7 @@ class EngineComparison:
                   "label": labels[1], "replicas": rb.replicas, "taps": rb.taps, "scene_text": rb.scene_text},
             "n_particles": ra.n_particles, "amplitudes": amps, "tail_taps": tail,
             "scene_differences": diffs, "scene_notes": scene_notes, "warnings": warnings,
-            "taps_compared": [first, taps], "paired": paired,
+            "taps_compared": [first, taps], "paired": paired, "same_beds": bool(same_beds),
             "paired_replicas": len(common), "alpha": self.alpha,
             "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
             "structure": {repr(a): {k: v for k, v in st.items() if not k.startswith("_")}
@@ -298,9 +355,10 @@ class EngineComparison:
         self._hist = hist
         return self
 
-    def _verdicts(self, rows, amps, labels, paired):
+    def _verdicts(self, rows, amps, labels, paired, same_beds=True):
         verdicts, spearman = [], {}
         la, lb = labels
+        pairs = "paired replicas (same beds)" if same_beds else "paired replicas (same seeds, different beds)"
 
         def verdict(claim, status, detail):
             return {"claim": claim, "status": status,
@@ -360,9 +418,12 @@ class EngineComparison:
                 off = [r.amplitude for r in rs if not (abs(r.paired_phi_difference)
                                                        <= SIGMA * r.paired_phi_difference_se)]
                 verdicts.append(verdict(
-                    f"paired replicas (same beds): no mean φ difference beyond {SIGMA:g} σ ({mv})",
+                    f"{pairs}: no mean φ difference beyond {SIGMA:g} σ ({mv})",
                     "fails" if off else "holds",
                     "at every amplitude" if not off else "not at A = " + ", ".join(f"{a:g}" for a in off)))
+                verdicts.append(verdict(
+                    f"{pairs}: the mean φ difference is within {100 * RESOLUTION:g} % "
+                    f"of φ ({mv}; equivalence test)", *_paired_equivalence(rs)))
         return verdicts, spearman
 
     def _structure(self, amps, tap: int) -> dict:

@@ -61,7 +61,8 @@ from analysis.io import settling_counts
 from analysis.render import format_value
 from analysis.store import open_results
 
-__all__ = ["contact_time", "contact_time_series", "series_markdown", "plot_series", "RESOLUTION", "MIN_PAIRS"]
+__all__ = ["contact_time", "contact_time_series", "series_markdown", "plot_series", "judge_difference",
+           "replicas_for_power", "RESOLUTION", "MIN_PAIRS", "VERDICT_PAIRS"]
 
 #: the resolution the same-physics acceptance asks of a volume measure: 0.3 % of phi
 RESOLUTION = 3e-3
@@ -167,7 +168,7 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
     return out
 
 
-def _estimate(d: float, se: float, n: int, phi: float, t_b: float) -> dict:
+def judge_difference(d: float, se: float, n: int, phi: float, t_b: float) -> dict:
     """One estimate of the paired difference judged: equivalent (|d| + t se <= 0.3 % phi),
     differs (|d| > t_B se, t_B Bonferroni over the amplitudes), beyond (|d| - t_B se > 0.3 % phi)."""
     t = float(stats.t.ppf(0.975, n - 1))
@@ -177,7 +178,7 @@ def _estimate(d: float, se: float, n: int, phi: float, t_b: float) -> dict:
             "sign": int(np.sign(d))}
 
 
-def _replicas_for_power(n: int, se: float, tol: float) -> int:
+def replicas_for_power(n: int, se: float, tol: float) -> int:
     """Replicas m at which the equivalence test |d| + t_(m-1) se_m <= tol passes a true
     difference of 0 with 80 % power, se_m = se sqrt(n / m): m = n ((t + z) se / tol)^2,
     iterated because t falls with m."""
@@ -193,11 +194,11 @@ def _row(a, meas, fits: dict, phi_ref: float, *, dropped: int, amplitudes: int) 
     n = lin.n
     t = float(stats.t.ppf(0.975, n - 1))
     t_b = float(stats.t.ppf(1.0 - 0.025 / max(1, amplitudes), n - 1))
-    stiff = _estimate(lin.differences[-1], lin.differences_se[-1], n, phi_ref, t_b)
+    stiff = judge_difference(lin.differences[-1], lin.differences_se[-1], n, phi_ref, t_b)
     models = {}
     for q, f in fits.items():
         admitted = f.line_fits is not False          # None (two points) or not rejected
-        models[q] = dict(_estimate(f.difference, f.difference_se, n, phi_ref, t_b),
+        models[q] = dict(judge_difference(f.difference, f.difference_se, n, phi_ref, t_b),
                          worst_residual_sigma=f.worst_residual_sigma, admitted=admitted)
     admitted = [m for m in models.values() if m["admitted"]]
     every = [stiff] + admitted
@@ -215,7 +216,7 @@ def _row(a, meas, fits: dict, phi_ref: float, *, dropped: int, amplitudes: int) 
     tol = RESOLUTION * abs(phi_ref)
 
     def replicas(se):       # the equivalence test's 80 % power at a true difference of 0
-        return _replicas_for_power(n, se, tol)
+        return replicas_for_power(n, se, tol)
     routes = [replicas(stiff["se"])] + ([replicas(max(m["se"] for m in admitted))] if admitted else [])
     need = None if state in ("consistent", "beyond") else min(routes)
     return {"amplitude": a, "measure": meas, "n": n, "dropped": dropped, "phi_reference": phi_ref,
