@@ -21,13 +21,17 @@ The parent process is the only writer of the results file
 (:mod:`analysis.store`): each finished unit is written, and flagged complete,
 as soon as it arrives. A run killed at any moment leaves a readable file, and
 ``resume=True`` computes only the missing units, giving a file bitwise equal to
-an uninterrupted run.
+an uninterrupted run. ``reuse=OTHER.h5`` grows an ensemble: the units another run of the
+same scene (but for its replica count, name and description) has finished are copied
+instead of computed (:func:`reuse_units`); each unit being a pure function of its
+arguments, the copy is what the run would have computed.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -46,7 +50,7 @@ from edmd.interrupts import sigint_flag
 from edmd.protocol import prepare_bed, run_taps
 from edmd.scene import Scene, SceneError, replica_seed
 from edmd.settling import FixedInterval
-from edmd.snapshots import snapshot_dir_for, write_frames
+from edmd.snapshots import snapshot_dir_for, snapshot_path, write_frames
 
 __all__ = [
     "EDMD",
@@ -87,6 +91,10 @@ class OutputExistsError(EnsembleError):
     """The output file exists and neither resume nor force was asked for."""
 
 
+class ReuseError(EnsembleError, ValueError):
+    """``reuse`` names a file whose units are not this run's (bad input)."""
+
+
 class UnitsFailed(EnsembleError):
     """Some work units raised; every other unit was run and written.
 
@@ -125,6 +133,7 @@ class RunSummary:
     engine: str = ENGINE
     counts: str = "events"  # what ``events`` counts: the engine's word (LAMMPS: timesteps)
     max_overlap: float = math.nan  # largest overlap of the run, diameters (soft-sphere engines)
+    units_reused: int = 0   # copied from another run of the scene (``reuse``), not computed
 
     @property
     def events_per_second(self) -> float:
@@ -426,13 +435,85 @@ def unit_tasks(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tup
         yield (a, r), (text, a, r, int(seed), every, source)
 
 
+#: Scene keys a reused run may differ in: they name the run or size it, never change a unit.
+_REUSE_FREE = (("name",), ("description",), ("ensemble", "replicas"))
+
+
+def _reusable(scene: Scene, source: Path, engine: Engine, extras: tuple[str, ...]):
+    """The results of ``source`` if its units are this run's units: the same engine and
+    version, the same per-tap fields, and the same scene but for :data:`_REUSE_FREE`
+    (so the same ``[ensemble] seed``: replica r has the same seed in both); else a named error."""
+    if not source.exists():
+        raise ReuseError(f"--reuse {source}: no such results file")
+    src = open_results(source)
+    why = None
+    if src.engine != engine.name:
+        why = f"it holds a {src.engine} run, not {engine.name}"
+    elif src.engine_version != engine.version():
+        why = (f"it was run by {engine.name} {src.engine_version}, this is {engine.version()}: "
+               "its units need not be this version's")
+    elif tuple(src.extra_names) != extras:
+        why = f"it holds the per-tap fields {', '.join(src.extra_names) or '(none)'}, not {', '.join(extras) or '(none)'}"
+    else:
+        theirs = Scene.loads(src.scene_text, source=str(source))
+        free = {"ensemble": {"replicas": scene.ensemble.replicas}}
+        theirs = theirs.varied(free).to_dict()
+        ours = scene.to_dict()
+        for key in ("name", "description"):
+            theirs.pop(key, None)
+            ours.pop(key, None)
+        if theirs != ours:
+            diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+            why = "it holds another scene (" + ", ".join(f"[{k}]" if isinstance(ours.get(k, theirs.get(k)), dict)
+                                                          else k for k in diff) + " differ)"
+    if why is not None:
+        raise ReuseError(f"--reuse {source}: cannot reuse its units: {why}")
+    return src
+
+
+def reuse_units(store, scene: Scene, source: Path, engine: Engine, fields: tuple[str, ...],
+                extras: tuple[str, ...], log: Callable, output: Path) -> int:
+    """Copy into ``store`` (the results file ``output``) the units ``source`` finished (and
+    verifies) that ``store`` lacks, for the replicas both have with the same seed, with their
+    snapshot file where the scene writes one (a unit whose file is missing is left to run);
+    returns how many."""
+    src = _reusable(scene, Path(source), engine, extras)
+    wants = {(a, r) for a, r, _, every in pending_units(scene, {a: np.zeros(scene.ensemble.replicas, bool)
+                                                             for a in scene.tapping.amplitudes}) if every}
+    n = 0
+    for a in scene.tapping.amplitudes:
+        if a not in src.amplitudes:
+            continue
+        done, have = store.completed(a), src.completed(a)
+        rows = {"volumes": src.volumes(a), "bulk_volumes": src.bulk_volumes(a),
+                "kinetic_energy": src.kinetic_energy(a), "events": src.events(a),
+                **{name: src.extra(a, name) for name in extras}}
+        for r in range(min(scene.ensemble.replicas, src.replicas)):
+            if done[r] or not have[r] or int(src.seeds[r]) != replica_seed(scene.ensemble.seed, r):
+                continue
+            if (a, r) in wants:
+                frames = Path(snapshot_path(snapshot_dir_for(source), a, r))
+                if not frames.is_file():
+                    continue
+                target = snapshot_dir_for(output)
+                target.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(frames, snapshot_path(target, a, r))
+            store.write_replica(a, r, **{k: rows[k][r] for k in fields})
+            n += 1
+    log(f"tapsuite: reused {n} finished units of {source} (the same scene and {engine.name} {engine.version()})")
+    return n
+
+
 def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = EDMD, executor=None,
                  resume: bool = False, force: bool = False, quiet: bool = False, log: Callable = print,
-                 resume_hint: str | None = None, stop_after: int | None = None) -> RunSummary:
+                 resume_hint: str | None = None, stop_after: int | None = None,
+                 reuse: str | os.PathLike | None = None) -> RunSummary:
     """Run every missing unit of ``scene`` through ``engine`` into ``output``; see the module docstring.
 
     ``executor`` defaults to a serial one. ``stop_after`` (tests, benchmarks)
     ends the run after that many newly written units, as an interruption would.
+    ``reuse``: another results file of this scene (:func:`reuse_units`) whose finished
+    units are copied first.
     Raises :class:`Interrupted` on Ctrl-C after closing the file cleanly, the engine's
     ``fatal`` errors (and :class:`SceneError`) at once, and :class:`UnitsFailed` at the end
     when other unit errors occurred (every other unit was run and written).
@@ -451,6 +532,8 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = ED
             raise OutputExistsError(  # bad input (exit 2): the file holds something else
                 f"{output} holds no ensemble for this scene (a trajectory-only file?); run the "
                 "ensemble into another file, or start this one with --force")
+        reused = (reuse_units(store, scene, Path(reuse), engine, fields, tuple(engine.extra_fields(scene)), log,
+                              Path(output)) if reuse is not None else 0)
         completed = {a: store.completed(a) for a in scene.tapping.amplitudes}
         total = scene.ensemble.replicas * len(scene.tapping.amplitudes)
         before = int(sum(int(c.sum()) for c in completed.values()))
@@ -459,7 +542,7 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = ED
             snapdir.mkdir(parents=True, exist_ok=True)
         summary = RunSummary(output=str(output), units_total=total, units_done_before=before, units_run=0,
                              wall_seconds=0.0, events=0, taps=0, executor=executor.description,
-                             engine=engine.name, counts=engine.counts)
+                             engine=engine.name, counts=engine.counts, units_reused=reused)
         if before == total:
             log(f"tapsuite: {output}: all {total} units already complete")
             complete = True

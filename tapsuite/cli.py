@@ -3,7 +3,7 @@
 ::
 
     tapsuite run {edmd|lammps|liggghts} SCENE -o OUT.h5 [--workers N | --scheduler ADDR | --scheduler-file PATH
-                                                  | --partitions W] [--resume | --force]
+                                                  | --partitions W] [--resume | --force] [--reuse OTHER.h5]
                                       [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
     tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
                                    [--scheduler-file PATH] [-q]
@@ -168,6 +168,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="how long to wait for the Dask scheduler (default 30)")
     g.add_argument("--partitions", type=int, default=None,
                    help="lammps only: run W units at a time as LAMMPS -partition worlds of one mpirun job")
+    r.add_argument("--reuse", metavar="OTHER.h5",
+                   help="copy the finished units of another run of this scene (the same engine and version; "
+                        "it may differ in [ensemble] replicas, name and description) instead of computing them: "
+                        "grows an ensemble")
 
     t = sub.add_parser("trajectory", help="run the long single trajectory at one amplitude")
     common(t)
@@ -370,10 +374,12 @@ def _cmd_run(args, argv) -> int:
                                  scheduler_file=args.scheduler_file)
     with executor as ex:
         summary = run_ensemble(scene, args.output, engine=engine, executor=ex, resume=args.resume,
-                               force=args.force, quiet=args.quiet, log=log, resume_hint=_resume_hint(argv))
+                               force=args.force, quiet=args.quiet, log=log, resume_hint=_resume_hint(argv),
+                               reuse=args.reuse)
     overlap = (f", largest overlap {summary.max_overlap:.3g} diameters"
                if summary.units_run and math.isfinite(summary.max_overlap) else "")
-    _final(f"tapsuite: wrote {summary.output}: {summary.units_run} {engine.name} units in "
+    reused = f" ({summary.units_reused} more reused from {args.reuse})" if summary.units_reused else ""
+    _final(f"tapsuite: wrote {summary.output}: {summary.units_run} {engine.name} units{reused} in "
            f"{summary.wall_seconds:.1f} s ({summary.taps_per_second:.3g} taps/s, "
            f"{summary.events_per_second:.3g} {summary.counts}/s{overlap})")
     _warn_unsettled(summary, scene)

@@ -1,0 +1,91 @@
+"""Growing an ensemble: `tapsuite run ... --reuse OTHER.h5` copies the units another run of
+the same scene finished (edmd.ensemble.reuse_units) and computes only the rest, giving the
+file an uninterrupted run of the larger ensemble gives."""
+
+import numpy as np
+import pytest
+
+from analysis.store import open_results
+from tapsuite.cli import main
+from tiny_scene import cli_scene
+
+FIELDS = ("volumes", "bulk_volumes", "kinetic_energy", "events")
+
+
+def _rows(path):
+    r = open_results(path)
+    return {(a, f): getattr(r, f)(a) for a in r.amplitudes for f in FIELDS}
+
+
+def test_a_grown_ensemble_is_bitwise_the_ensemble_run_at_once(tmp_path, capsys):
+    small, big = tmp_path / "small.toml", tmp_path / "big.toml"
+    small.write_text(cli_scene("ten"))
+    big.write_text(cli_scene("forty").replace('name = "forty"', 'name = "forty"\ndescription = "grown"')
+                   .replace("replicas = 2", "replicas = 4"))
+    assert main(["run", "edmd", str(small), "-o", str(tmp_path / "small.h5"), "--workers", "0", "-q"]) == 0
+    assert main(["run", "edmd", str(big), "-o", str(tmp_path / "whole.h5"), "--workers", "0", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["run", "edmd", str(big), "-o", str(tmp_path / "grown.h5"), "--workers", "0", "-q",
+                 "--reuse", str(tmp_path / "small.h5")]) == 0
+    said = capsys.readouterr()
+    out = said.out + said.err
+    amps = open_results(tmp_path / "whole.h5").amplitudes
+    assert f"units ({2 * len(amps)} more reused from" in out     # 2 of 4 replicas at every amplitude
+    whole, grown = _rows(tmp_path / "whole.h5"), _rows(tmp_path / "grown.h5")
+    assert whole.keys() == grown.keys()
+    assert all(np.array_equal(whole[k], grown[k]) for k in whole)
+    assert open_results(tmp_path / "grown.h5").scene_text == open_results(tmp_path / "whole.h5").scene_text
+
+
+@pytest.mark.parametrize("change, why", [
+    (lambda t: t.replace("seed = 5", "seed = 6"), r"another scene \(\[ensemble\] differ\)"),
+    (lambda t: t.replace("taps = 3", "taps = 2", 1), r"another scene \(\[tapping\] differ\)"),
+])
+def test_a_run_of_another_scene_is_refused_and_nothing_is_written(tmp_path, capsys, change, why):
+    scene, other = tmp_path / "a.toml", tmp_path / "b.toml"
+    scene.write_text(cli_scene("a"))
+    other.write_text(change(cli_scene("a")))
+    assert main(["run", "edmd", str(other), "-o", str(tmp_path / "other.h5"), "--workers", "0", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["run", "edmd", str(scene), "-o", str(tmp_path / "new.h5"), "--workers", "0", "-q",
+                 "--reuse", str(tmp_path / "other.h5")]) != 0
+    err = capsys.readouterr().err
+    assert "--reuse" in err and "cannot reuse its units" in err
+    import re
+    assert re.search(why, err), err
+    r = open_results(tmp_path / "new.h5") if (tmp_path / "new.h5").exists() else None
+    assert r is None or not any(r.completed(a).any() for a in r.amplitudes)
+
+
+def test_a_missing_reuse_file_is_named(tmp_path, capsys):
+    scene = tmp_path / "a.toml"
+    scene.write_text(cli_scene("a"))
+    assert main(["run", "edmd", str(scene), "-o", str(tmp_path / "new.h5"), "--workers", "0", "-q",
+                 "--reuse", str(tmp_path / "nope.h5")]) != 0
+    assert "nope.h5: no such results file" in capsys.readouterr().err
+
+
+def test_snapshots_of_reused_units_are_copied_and_a_unit_without_its_file_is_run(tmp_path, capsys):
+    """A scene with [snapshots]: the reused units' frame files come from the other run's
+    folder; a unit whose file is missing there is run (and writes it); every file and row is
+    the one a single run writes."""
+    snap = "[snapshots]\nevery = 1\nreplicas = [1]\n"
+    small, big = tmp_path / "small.toml", tmp_path / "big.toml"
+    small.write_text(cli_scene("s") + snap)
+    big.write_text(cli_scene("s").replace("replicas = 2", "replicas = 3") + snap)
+    for scene, out in ((small, "small.h5"), (big, "whole.h5")):
+        assert main(["run", "edmd", str(scene), "-o", str(tmp_path / out), "--workers", "0", "-q"]) == 0
+    files = sorted((tmp_path / "small.snapshots").iterdir())
+    assert len(files) == 2                      # replica 1 at both amplitudes
+    files[0].unlink()
+    capsys.readouterr()
+    assert main(["run", "edmd", str(big), "-o", str(tmp_path / "grown.h5"), "--workers", "0", "-q",
+                 "--reuse", str(tmp_path / "small.h5")]) == 0
+    said = capsys.readouterr()
+    assert "3 edmd units (3 more reused from" in said.out + said.err    # 2 x 2 reusable, less the one without its file
+    whole = sorted(p.name for p in (tmp_path / "whole.snapshots").iterdir())
+    assert whole == sorted(p.name for p in (tmp_path / "grown.snapshots").iterdir())
+    for name in whole:
+        assert (tmp_path / "whole.snapshots" / name).read_bytes() == (tmp_path / "grown.snapshots" / name).read_bytes()
+    w, g = _rows(tmp_path / "whole.h5"), _rows(tmp_path / "grown.h5")
+    assert all(np.array_equal(w[k], g[k]) for k in w)
