@@ -436,72 +436,93 @@ def unit_tasks(scene: Scene, completed: dict[float, np.ndarray]) -> Iterator[tup
 
 
 #: Scene keys a reused run may differ in: they name the run or size it, never change a unit.
-_REUSE_FREE = (("name",), ("description",), ("ensemble", "replicas"))
+_REUSE_FREE = ("name", "description")
 
 
-def _reusable(scene: Scene, source: Path, engine: Engine, extras: tuple[str, ...]):
-    """The results of ``source`` if its units are this run's units: the same engine and
-    version, the same per-tap fields, and the same scene but for :data:`_REUSE_FREE`
-    (so the same ``[ensemble] seed``: replica r has the same seed in both); else a named error."""
+def _reusable(scene: Scene, source: Path, output: Path, engine: Engine, extras: tuple[str, ...]):
+    """The results of ``source`` if its units can be this run's: another file, the same engine
+    and per-tap fields, and the same scene but for ``[ensemble] replicas``, name and
+    description (so the same ``[ensemble] seed``: replica r has the same seed in both); else a
+    :class:`ReuseError` naming the difference. Checked before the output is opened, so a
+    refusal leaves nothing behind. (Whether this code computes the same units is checked by
+    :func:`reuse_units`, which recomputes one.)"""
     if not source.exists():
         raise ReuseError(f"--reuse {source}: no such results file")
+    if output.exists() and source.resolve() == output.resolve():
+        raise ReuseError(f"--reuse {source}: that is the output file itself (-o); name another run's file")
     src = open_results(source)
     why = None
     if src.engine != engine.name:
         why = f"it holds a {src.engine} run, not {engine.name}"
-    elif src.engine_version != engine.version():
-        why = (f"it was run by {engine.name} {src.engine_version}, this is {engine.version()}: "
-               "its units need not be this version's")
     elif tuple(src.extra_names) != extras:
         why = f"it holds the per-tap fields {', '.join(src.extra_names) or '(none)'}, not {', '.join(extras) or '(none)'}"
     else:
-        theirs = Scene.loads(src.scene_text, source=str(source))
-        free = {"ensemble": {"replicas": scene.ensemble.replicas}}
-        theirs = theirs.varied(free).to_dict()
-        ours = scene.to_dict()
-        for key in ("name", "description"):
-            theirs.pop(key, None)
-            ours.pop(key, None)
-        if theirs != ours:
-            diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
-            why = "it holds another scene (" + ", ".join(f"[{k}]" if isinstance(ours.get(k, theirs.get(k)), dict)
-                                                          else k for k in diff) + " differ)"
+        theirs = Scene.loads(src.scene_text, source=str(source)).varied({"ensemble": {"replicas": scene.ensemble.replicas}})
+        a, b = (dict(x.to_dict()) for x in (theirs, scene))
+        for key in _REUSE_FREE:
+            a.pop(key, None)
+            b.pop(key, None)
+        if a != b:
+            x, y = _schema.dump_toml(a).splitlines(), _schema.dump_toml(b).splitlines()
+            line = next((f"{p!r} there, {q!r} here" for p, q in zip(x + ["<end>"] * len(y), y + ["<end>"] * len(x))
+                         if p != q), "")
+            why = f"it holds another scene (besides [ensemble] replicas, name and description: {line})"
     if why is not None:
         raise ReuseError(f"--reuse {source}: cannot reuse its units: {why}")
     return src
 
 
-def reuse_units(store, scene: Scene, source: Path, engine: Engine, fields: tuple[str, ...],
-                extras: tuple[str, ...], log: Callable, output: Path) -> int:
-    """Copy into ``store`` (the results file ``output``) the units ``source`` finished (and
-    verifies) that ``store`` lacks, for the replicas both have with the same seed, with their
-    snapshot file where the scene writes one (a unit whose file is missing is left to run);
-    returns how many."""
-    src = _reusable(scene, Path(source), engine, extras)
-    wants = {(a, r) for a, r, _, every in pending_units(scene, {a: np.zeros(scene.ensemble.replicas, bool)
-                                                             for a in scene.tapping.amplitudes}) if every}
-    n = 0
-    for a in scene.tapping.amplitudes:
-        if a not in src.amplitudes:
-            continue
-        done, have = store.completed(a), src.completed(a)
-        rows = {"volumes": src.volumes(a), "bulk_volumes": src.bulk_volumes(a),
-                "kinetic_energy": src.kinetic_energy(a), "events": src.events(a),
-                **{name: src.extra(a, name) for name in extras}}
-        for r in range(min(scene.ensemble.replicas, src.replicas)):
-            if done[r] or not have[r] or int(src.seeds[r]) != replica_seed(scene.ensemble.seed, r):
+def reuse_units(store, scene: Scene, src, engine: Engine, fields: tuple[str, ...], output: Path,
+                log: Callable) -> int:
+    """Copy into ``store`` (the results file ``output``) the units ``src`` (:func:`_reusable`)
+    finished that ``store`` lacks, for the replicas both have with the same seed, with their
+    snapshot file where the scene writes one (a unit whose file is missing is left to run).
+    The first of them is recomputed here and must equal ``src``'s bitwise, else nothing is
+    copied (:class:`ReuseError`): the engine's version string does not see every change of
+    this package's code. Returns how many units were copied (the recomputed one included)."""
+    every = {(a, r): k for a, r, _, k in pending_units(scene, {a: np.zeros(scene.ensemble.replicas, bool)
+                                                               for a in scene.tapping.amplitudes})}
+    frames_dir = snapshot_dir_for(src.path)
+    plan, rows = [], {}
+    try:
+        for a in scene.tapping.amplitudes:
+            if a not in src.amplitudes:
                 continue
-            if (a, r) in wants:
-                frames = Path(snapshot_path(snapshot_dir_for(source), a, r))
-                if not frames.is_file():
+            done, have = store.completed(a), src.completed(a)
+            for r in range(min(scene.ensemble.replicas, src.replicas)):
+                if done[r] or not have[r] or int(src.seeds[r]) != replica_seed(scene.ensemble.seed, r):
                     continue
-                target = snapshot_dir_for(output)
-                target.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(frames, snapshot_path(target, a, r))
-            store.write_replica(a, r, **{k: rows[k][r] for k in fields})
-            n += 1
-    log(f"tapsuite: reused {n} finished units of {source} (the same scene and {engine.name} {engine.version()})")
-    return n
+                if every[(a, r)] and not Path(snapshot_path(frames_dir, a, r)).is_file():
+                    continue
+                if a not in rows:
+                    rows[a] = {name: (src.extra(a, name) if name in src.extra_names else getattr(src, name)(a))
+                               for name in fields}
+                plan.append((a, r))
+    except StoreError as exc:
+        raise ReuseError(f"--reuse {src.path}: cannot reuse its units: {exc}; nothing was copied "
+                         f"(`tapsuite verify {src.path}` lists what fails)") from None
+    if not plan:
+        log(f"tapsuite: --reuse {src.path}: no finished unit of it is missing here")
+        return 0
+    a, r = plan[0]
+    res = engine.run_unit(scene.to_toml(), a, r, int(replica_seed(scene.ensemble.seed, r)), every[(a, r)],
+                          str(scene.source))
+    off = [k for k in fields if not np.array_equal(np.asarray(res[k]), rows[a][k][r], equal_nan=True)]
+    if off:
+        raise ReuseError(f"--reuse {src.path}: cannot reuse its units: its unit A={a:g} replica {r}, recomputed "
+                         f"here, differs in {', '.join(off)} (another version of the code or engine); "
+                         "nothing was copied")
+    target = snapshot_dir_for(output)
+    for a, r in plan:
+        if every[(a, r)]:
+            target.mkdir(parents=True, exist_ok=True)
+            tmp = Path(snapshot_path(target, a, r) + ".part")
+            shutil.copyfile(snapshot_path(frames_dir, a, r), tmp)
+            os.replace(tmp, snapshot_path(target, a, r))
+        store.write_replica(a, r, **{k: rows[a][k][r] for k in fields})
+    log(f"tapsuite: reused {len(plan)} finished units of {src.path} (unit A={plan[0][0]:g} replica {plan[0][1]} "
+        "recomputed: bitwise the same)")
+    return len(plan)
 
 
 def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = EDMD, executor=None,
@@ -524,16 +545,21 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = ED
     executor = executor or SerialExecutor()
     check_snapshot_dir(scene, output)
     budget.check_run(scene, output, engine=engine.name, resume=resume)  # absurd sizes refused before any file
+    source = (_reusable(scene, Path(reuse), Path(output), engine, tuple(engine.extra_fields(scene)))
+              if reuse is not None else None)   # before any file is written
     store, resumed = open_store(scene, output, resume=resume, force=force, log=log, engine=engine)
-    complete = False
+    complete = refused_new = False
     fields = engine.fields(scene)
     try:
         if resumed and (store.replicas != scene.ensemble.replicas or store.taps != scene.tapping.taps):
             raise OutputExistsError(  # bad input (exit 2): the file holds something else
                 f"{output} holds no ensemble for this scene (a trajectory-only file?); run the "
                 "ensemble into another file, or start this one with --force")
-        reused = (reuse_units(store, scene, Path(reuse), engine, fields, tuple(engine.extra_fields(scene)), log,
-                              Path(output)) if reuse is not None else 0)
+        try:
+            reused = reuse_units(store, scene, source, engine, fields, Path(output), log) if source is not None else 0
+        except ReuseError:
+            refused_new = not resumed and not store.replacing   # a file this call created: leave nothing
+            raise
         completed = {a: store.completed(a) for a in scene.tapping.amplitudes}
         total = scene.ensemble.replicas * len(scene.tapping.amplitudes)
         before = int(sum(int(c.sum()) for c in completed.values()))
@@ -629,3 +655,5 @@ def run_ensemble(scene: Scene, output: str | os.PathLike, *, engine: Engine = ED
         if own:
             executor.close()
         close_store(store, complete)
+        if refused_new:
+            Path(output).unlink(missing_ok=True)

@@ -2,10 +2,12 @@
 the same scene finished (edmd.ensemble.reuse_units) and computes only the rest, giving the
 file an uninterrupted run of the larger ensemble gives."""
 
+import re
+
 import numpy as np
 import pytest
 
-from analysis.store import open_results
+from analysis.store import ResultsStore, open_results
 from tapsuite.cli import main
 from tiny_scene import cli_scene
 
@@ -34,27 +36,62 @@ def test_a_grown_ensemble_is_bitwise_the_ensemble_run_at_once(tmp_path, capsys):
     whole, grown = _rows(tmp_path / "whole.h5"), _rows(tmp_path / "grown.h5")
     assert whole.keys() == grown.keys()
     assert all(np.array_equal(whole[k], grown[k]) for k in whole)
+    # the grown file keeps its own scene (replicas, name, description), not the reused one's
     assert open_results(tmp_path / "grown.h5").scene_text == open_results(tmp_path / "whole.h5").scene_text
+    assert open_results(tmp_path / "grown.h5").scene_text != open_results(tmp_path / "small.h5").scene_text
 
 
 @pytest.mark.parametrize("change, why", [
-    (lambda t: t.replace("seed = 5", "seed = 6"), r"another scene \(\[ensemble\] differ\)"),
-    (lambda t: t.replace("taps = 3", "taps = 2", 1), r"another scene \(\[tapping\] differ\)"),
+    (lambda t: t.replace("seed = 5", "seed = 6"), r"another scene .*'seed = 6' there, 'seed = 5' here"),
+    (lambda t: t.replace("taps = 3", "taps = 2", 1), r"another scene .*'taps = 2' there, 'taps = 3' here"),
 ])
-def test_a_run_of_another_scene_is_refused_and_nothing_is_written(tmp_path, capsys, change, why):
+def test_a_run_of_another_scene_is_refused_before_any_file_is_written(tmp_path, capsys, change, why):
     scene, other = tmp_path / "a.toml", tmp_path / "b.toml"
     scene.write_text(cli_scene("a"))
     other.write_text(change(cli_scene("a")))
     assert main(["run", "edmd", str(other), "-o", str(tmp_path / "other.h5"), "--workers", "0", "-q"]) == 0
     capsys.readouterr()
     assert main(["run", "edmd", str(scene), "-o", str(tmp_path / "new.h5"), "--workers", "0", "-q",
-                 "--reuse", str(tmp_path / "other.h5")]) != 0
+                 "--reuse", str(tmp_path / "other.h5")]) == 2
     err = capsys.readouterr().err
     assert "--reuse" in err and "cannot reuse its units" in err
-    import re
     assert re.search(why, err), err
-    r = open_results(tmp_path / "new.h5") if (tmp_path / "new.h5").exists() else None
-    assert r is None or not any(r.completed(a).any() for a in r.amplitudes)
+    assert not (tmp_path / "new.h5").exists()
+
+
+def test_units_this_code_does_not_reproduce_are_refused_and_nothing_is_copied(tmp_path, capsys):
+    """The recomputed first unit must equal the source's bitwise: a source row changed in its
+    last digit (as another version of the code would) is caught, and no unit is copied."""
+    scene = tmp_path / "a.toml"
+    scene.write_text(cli_scene("a"))
+    src = tmp_path / "src.h5"
+    assert main(["run", "edmd", str(scene), "-o", str(src), "--workers", "0", "-q"]) == 0
+    r = open_results(src)
+    a0 = r.amplitudes[0]
+    rows = {f: getattr(r, f)(a0)[0] for f in FIELDS}
+    rows["volumes"] = np.nextafter(rows["volumes"], np.inf)
+    with ResultsStore.open_for_resume(src, scene_text=r.scene_text) as st:
+        st.write_replica(a0, 0, **rows)
+    capsys.readouterr()
+    assert main(["run", "edmd", str(scene), "-o", str(tmp_path / "new.h5"), "--workers", "0", "-q",
+                 "--reuse", str(src)]) == 2
+    err = capsys.readouterr().err
+    assert f"unit A={a0:g} replica 0, recomputed here, differs in volumes" in err and "nothing was copied" in err
+    assert not (tmp_path / "new.h5").exists()          # the file this run created is gone
+
+
+def test_the_output_itself_is_refused_as_its_own_source(tmp_path, capsys):
+    scene = tmp_path / "a.toml"
+    scene.write_text(cli_scene("a"))
+    out = tmp_path / "a.h5"
+    assert main(["run", "edmd", str(scene), "-o", str(out), "--workers", "0", "-q"]) == 0
+    before = _rows(out)
+    capsys.readouterr()
+    assert main(["run", "edmd", str(scene), "-o", str(out), "--workers", "0", "-q", "--force",
+                 "--reuse", str(out)]) == 2
+    assert "that is the output file itself" in capsys.readouterr().err
+    after = _rows(out)
+    assert all(np.array_equal(before[k], after[k], equal_nan=True) for k in before)
 
 
 def test_a_missing_reuse_file_is_named(tmp_path, capsys):

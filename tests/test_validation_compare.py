@@ -175,7 +175,7 @@ def _vols(rng, amps=(1.0, 2.0, 3.0), reps=20, taps=4):
 def _scene_warnings(res):
     """The warnings but the one about paired seeds with different beds (these stores' volumes
     are independent draws on the same seeds)."""
-    return [w for w in res["warnings"] if "prepared beds differ" not in w]
+    return [w for w in res["warnings"] if "pairs differ (tap 0" not in w]
 
 
 def test_different_scenes_refused_naming_every_difference(tmp_path):
@@ -373,6 +373,11 @@ def test_the_paired_equivalence_verdict_holds_fails_or_says_how_many_pairs_would
     assert status == "no power" and f"~{replicas_for_power(10, 0.0012, 0.0018)} pairs for 80 % power" in detail
     status, detail = _paired_equivalence([_row(4.5, 9, 0.0, 1e-5), _row(6, 70, 0.0, 1e-5)])
     assert status == "no power" and "fewer than 10 pairs at A = 4.5 (9 pairs)" in detail and "equivalent at A = 6" in detail
+    # beyond is decided at any number of pairs (5 pairs, 3.3 % at 200 standard errors)
+    assert _paired_equivalence([_row(4.5, 5, 0.02, 1e-4)])[0] == "fails"
+    # a difference near the margin that more pairs would not resolve is said to be one
+    status, detail = _paired_equivalence([_row(4.5, 40, 0.0015, 0.0002)])
+    assert status == "no power" and "near the margin" in detail and "(differs from 0)" in detail
 
 
 def test_pairs_on_the_same_seeds_are_called_the_same_beds_only_when_tap_0_agrees(tmp_path):
@@ -385,8 +390,8 @@ def test_pairs_on_the_same_seeds_are_called_the_same_beds_only_when_tap_0_agrees
     a = make_store(tmp_path / "a.h5", va, engine="edmd")
     same = EngineComparison(a, make_store(tmp_path / "b.h5", vb, engine="lammps"), tail=2).run().results
     other = EngineComparison(a, make_store(tmp_path / "c.h5", vc, engine="lammps"), tail=2).run().results
-    assert same["same_beds"] and not any("prepared beds differ" in w for w in same["warnings"])
+    assert same["same_beds"] and not any("pairs differ (tap 0" in w for w in same["warnings"])
     assert any(v["claim"].startswith("paired replicas (same beds)") for v in same["verdicts"])
-    assert not other["same_beds"] and any("prepared beds differ" in w for w in other["warnings"])
+    assert not other["same_beds"] and any("pairs differ (tap 0" in w for w in other["warnings"])
     claims = [v["claim"] for v in other["verdicts"] if v["claim"].startswith("paired")]
     assert len(claims) == 4 and all(c.startswith("paired replicas (same seeds, different beds)") for c in claims)

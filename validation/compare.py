@@ -190,41 +190,49 @@ class MeasureComparison:
     paired_phi_difference_se: float = math.nan
 
 
-def _same_beds(ra, rb, amps, pair_a, pair_b) -> bool:
-    """Whether the replicas paired by seed start from the same prepared bed: their tap-0 V and
-    bulk volume agree to 1e-9 wherever both are complete (a DEM leg loads the EDMD bed; a run
-    whose law also acts in the preparation prepares another bed on the same seed)."""
+def _same_beds(ra, rb, amps, pair_a, pair_b) -> tuple[int, int]:
+    """(pairs whose prepared beds agree, pairs checked): a pair's beds agree when its tap-0 V
+    and bulk volume agree to 1e-9 at every amplitude where both are complete (a DEM leg loads
+    the EDMD bed; a run whose law also acts in the preparation prepares another bed on the
+    same seed)."""
+    same = np.ones(len(pair_a), dtype=bool)
+    seen = np.zeros(len(pair_a), dtype=bool)
     for a in amps:
         for get in ("volumes", "bulk_volumes"):
             x, y = getattr(ra, get)(a)[pair_a, 0], getattr(rb, get)(a)[pair_b, 0]
             ok = np.isfinite(x) & np.isfinite(y)
-            if not np.allclose(x[ok], y[ok], rtol=1e-9, atol=0.0):
-                return False
-    return True
+            seen |= ok
+            same &= ~ok | np.isclose(x, y, rtol=1e-9, atol=0.0)
+    return int((same & seen).sum()), int(seen.sum())
 
 
 def _paired_equivalence(rows) -> tuple[str, str]:
     """Status and detail of "the paired mean phi difference is within RESOLUTION of phi" over
-    ``rows`` (one measure, every amplitude): holds when every amplitude has VERDICT_PAIRS pairs
-    and passes the equivalence test; fails when one lies beyond it (Bonferroni over the
-    amplitudes, as the contact-time series judges); otherwise no power, with the replicas that
-    would give the test 80 % power at a true difference of 0."""
+    ``rows`` (one measure, every amplitude): fails when one amplitude lies beyond it
+    (|d| - t_B se > tol, t_B Bonferroni over the amplitudes, as the contact-time series judges;
+    valid at any number of pairs); holds when every amplitude has VERDICT_PAIRS pairs and passes
+    the equivalence test (|d| + t se <= tol); otherwise no power, with the pairs that would
+    give the test 80 % power at a true difference of 0 where more pairs would help."""
     beyond, short, need, passed = [], [], [], []
     for r in rows:
         n, d, se = r.paired_n, r.paired_phi_difference, r.paired_phi_difference_se
-        pct = f"A = {r.amplitude:g}: {100 * d / r.mean_phi_a:+.2f} ± {100 * se / r.mean_phi_a:.2f} %"
-        if n < VERDICT_PAIRS or not math.isfinite(se):
+        if n < 2 or not (math.isfinite(d) and math.isfinite(se)):
             short.append(f"A = {r.amplitude:g} ({n} pairs)")
             continue
+        pct = f"A = {r.amplitude:g}: {100 * d / r.mean_phi_a:+.2f} ± {100 * se / r.mean_phi_a:.2f} %"
         t_b = float(stats.t.ppf(1.0 - 0.025 / max(1, len(rows)), n - 1))
         judged = judge_difference(d, se, n, r.mean_phi_a, t_b)
         if judged["beyond"]:
             beyond.append(pct)
+        elif n < VERDICT_PAIRS:
+            short.append(f"A = {r.amplitude:g} ({n} pairs)")
         elif judged["equivalent"]:
             passed.append(pct)
         else:
-            need.append(f"{pct}, ~{replicas_for_power(n, se, RESOLUTION * abs(r.mean_phi_a))} pairs for 80 % power "
-                        "at a true difference of 0")
+            m = replicas_for_power(n, se, RESOLUTION * abs(r.mean_phi_a))
+            why = (f"~{m} pairs for 80 % power at a true difference of 0" if m > n else
+                   "the difference itself lies near the margin: more pairs only narrow it")
+            need.append(f"{pct}{' (differs from 0)' if judged['differs'] else ''}, {why}")
     if beyond:
         return "fails", "beyond at " + "; ".join(beyond)
     if not short and not need:
@@ -280,11 +288,12 @@ class EngineComparison:
         pair_a = np.array([ia[int(x)] for x in common], dtype=np.int64)
         pair_b = np.array([ib[int(x)] for x in common], dtype=np.int64)
         paired = len(common) >= 2
-        same_beds = paired and _same_beds(ra, rb, amps, pair_a, pair_b)
-        if paired and not same_beds:
-            warnings.append(f"{self.a_path} and {self.b_path} share replica seeds, but their prepared beds "
-                            "differ (tap 0's volumes): the paired differences pair seeds, not beds, and are "
-                            "in substance those of independent samples")
+        agree, checked = _same_beds(ra, rb, amps, pair_a, pair_b) if paired else (0, 0)
+        same_beds = None if not checked else agree == checked      # None: no pair complete in both yet
+        if same_beds is False:
+            warnings.append(f"{self.a_path} and {self.b_path} share replica seeds, but the prepared beds of "
+                            f"{checked - agree} of the {checked} pairs differ (tap 0's volumes): those pair "
+                            "seeds, not beds, and are in substance independent samples")
         nv = ra.n_particles * math.pi / 6.0
         rows: list[MeasureComparison] = []
         hist: dict = {}
@@ -345,7 +354,7 @@ class EngineComparison:
                   "label": labels[1], "replicas": rb.replicas, "taps": rb.taps, "scene_text": rb.scene_text},
             "n_particles": ra.n_particles, "amplitudes": amps, "tail_taps": tail,
             "scene_differences": diffs, "scene_notes": scene_notes, "warnings": warnings,
-            "taps_compared": [first, taps], "paired": paired, "same_beds": bool(same_beds),
+            "taps_compared": [first, taps], "paired": paired, "same_beds": same_beds,
             "paired_replicas": len(common), "alpha": self.alpha,
             "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
             "structure": {repr(a): {k: v for k, v in st.items() if not k.startswith("_")}
@@ -358,7 +367,8 @@ class EngineComparison:
     def _verdicts(self, rows, amps, labels, paired, same_beds=True):
         verdicts, spearman = [], {}
         la, lb = labels
-        pairs = "paired replicas (same beds)" if same_beds else "paired replicas (same seeds, different beds)"
+        pairs = {True: "paired replicas (same beds)", False: "paired replicas (same seeds, different beds)",
+                 None: "paired replicas (same seeds)"}[same_beds]
 
         def verdict(claim, status, detail):
             return {"claim": claim, "status": status,
