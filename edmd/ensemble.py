@@ -441,8 +441,9 @@ _REUSE_FREE = ("name", "description")
 
 def _reusable(scene: Scene, source: Path, output: Path, engine: Engine, extras: tuple[str, ...]):
     """The results of ``source`` if its units can be this run's: another file, the same engine
-    and per-tap fields, and the same scene but for ``[ensemble] replicas``, name and
-    description (so the same ``[ensemble] seed``: replica r has the same seed in both); else a
+    and per-tap fields, and the same scene but for ``[ensemble] replicas``, name, description
+    and the tables this engine does not read (as a resume allows: an EDMD run's ``[lammps]``),
+    so the same ``[ensemble] seed`` (replica r has the same seed in both); else a
     :class:`ReuseError` naming the difference. Checked before the output is opened, so a
     refusal leaves nothing behind. (Whether this code computes the same units is checked by
     :func:`reuse_units`, which recomputes one.)"""
@@ -459,7 +460,7 @@ def _reusable(scene: Scene, source: Path, output: Path, engine: Engine, extras: 
     else:
         theirs = Scene.loads(src.scene_text, source=str(source)).varied({"ensemble": {"replicas": scene.ensemble.replicas}})
         a, b = (dict(x.to_dict()) for x in (theirs, scene))
-        for key in _REUSE_FREE:
+        for key in (*_REUSE_FREE, *_schema.foreign_tables(engine.name)):   # what no unit of this engine reads
             a.pop(key, None)
             b.pop(key, None)
         if a != b:

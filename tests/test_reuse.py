@@ -126,3 +126,18 @@ def test_snapshots_of_reused_units_are_copied_and_a_unit_without_its_file_is_run
         assert (tmp_path / "whole.snapshots" / name).read_bytes() == (tmp_path / "grown.snapshots" / name).read_bytes()
     w, g = _rows(tmp_path / "whole.h5"), _rows(tmp_path / "grown.h5")
     assert all(np.array_equal(w[k], g[k]) for k in w)
+
+
+def test_a_table_the_engine_does_not_read_may_differ(tmp_path, capsys):
+    """An EDMD run's [lammps] table is not its physics (as --resume allows): its units are reused."""
+    small, big = tmp_path / "small.toml", tmp_path / "big.toml"
+    small.write_text(cli_scene("s") + "[lammps]\ncontact_time = 1e-2\nrestitution = 0.8\n")
+    big.write_text(cli_scene("s").replace("replicas = 2", "replicas = 3")
+                   + "[lammps]\ncontact_time = 1e-3\nrestitution = 0.8\n")
+    assert main(["run", "edmd", str(small), "-o", str(tmp_path / "small.h5"), "--workers", "0", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["run", "edmd", str(big), "-o", str(tmp_path / "grown.h5"), "--workers", "0", "-q",
+                 "--reuse", str(tmp_path / "small.h5")]) == 0
+    said = capsys.readouterr()
+    n = len(open_results(tmp_path / "small.h5").amplitudes)
+    assert f"({2 * n} more reused from" in said.out + said.err
