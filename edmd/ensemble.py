@@ -361,6 +361,14 @@ def close_store(store, complete: bool) -> None:
         store.abandon()
 
 
+def _first_difference(text_a: str, text_b: str) -> tuple[int, str, str] | None:
+    """(line number, line of a, line of b) where two scene texts first differ (a missing
+    line reads ``<end>``); None when they are equal."""
+    x, y = text_a.splitlines(), text_b.splitlines()
+    return next(((i + 1, p, q) for i, (p, q) in enumerate(zip(x + ["<end>"] * len(y), y + ["<end>"] * len(x)))
+                 if p != q), None)
+
+
 def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str, ...], log: Callable) -> str:
     """The one resume check: the file holds ``engine``'s run of this scene, with the per-tap
     fields ``engine`` writes for it (a newer engine version is only a warning). A scene that
@@ -379,9 +387,8 @@ def _check_resumable(output: Path, text: str, engine: Engine, extras: tuple[str,
             f"{', '.join(f'[{t}]' for t in foreign)}, which {engine.name} does not read; continuing the stored run")
         text = stored.scene_text
     if stored.scene_text != text:
-        a, b = stored.scene_text.splitlines(), text.splitlines()
-        diff = next((f"line {i + 1}: stored {x!r}, given {y!r}" for i, (x, y) in
-                     enumerate(zip(a + ["<end>"] * len(b), b + ["<end>"] * len(a))) if x != y), "")
+        first = _first_difference(stored.scene_text, text)
+        diff = f"line {first[0]}: stored {first[1]!r}, given {first[2]!r}" if first else ""
         raise StoreError(f"cannot resume {output}: it holds a different scene ({diff}); "
                          "use the same scene and overrides, or --force to replace it")
     if tuple(stored.extra_names) != extras:
@@ -464,9 +471,8 @@ def _reusable(scene: Scene, source: Path, output: Path, engine: Engine, extras: 
             a.pop(key, None)
             b.pop(key, None)
         if a != b:
-            x, y = _schema.dump_toml(a).splitlines(), _schema.dump_toml(b).splitlines()
-            line = next((f"{p!r} there, {q!r} here" for p, q in zip(x + ["<end>"] * len(y), y + ["<end>"] * len(x))
-                         if p != q), "")
+            first = _first_difference(_schema.dump_toml(a), _schema.dump_toml(b))
+            line = f"{first[1]!r} there, {first[2]!r} here" if first else ""
             why = f"it holds another scene (besides [ensemble] replicas, name and description: {line})"
     if why is not None:
         raise ReuseError(f"--reuse {source}: cannot reuse its units: {why}")
