@@ -263,12 +263,8 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         need4a = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC if words[pa] != "nonergodic")
     out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in NONERGODIC), v4a, need4a))
-    out.append(Claim("4b", "the ergodicity gap grows as A falls (4.5 > 6.5 > 7.5)", "Fig. 4",
-                     "spreads " + ", ".join(f"{m.label(pa)}: {res[pa]['between_fraction']:.2g} sd"
-                                           for pa in NONERGODIC if res[pa] and res[pa].get("between_fraction")
-                                           is not None) if use_rep else "",
-                     NOT_RUN if None in ws else UNDECIDED,
-                     "errors on each amplitude's spread (a replica bootstrap of the test), which are not computed"))
+    v4b, ours4b, need4b = _gap_grows(res, m, use_rep) if None not in ws else (NOT_RUN, "", "")
+    out.append(Claim("4b", "the ergodicity gap grows as A falls (4.5 > 6.5 > 7.5)", "Fig. 4", ours4b, v4b, need4b))
     ws = [words[pa] for pa in ERGODIC]
     if None in ws:
         v4c, need4c = NOT_RUN, ""
@@ -316,6 +312,40 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     out.append(Claim("5", "the log ratio of neighbouring invariant histograms is linear only locally",
                      "Fig. 5", ours5, v5, need5))
     return out
+
+
+def _gap_grows(res: dict, m, use_rep: bool) -> tuple[str, str, str]:
+    """Claim 4b from the replica test's spreads and their confidence intervals
+    (analysis.replica_ergodicity): each neighbouring pair (4.5, 6.5), (6.5, 7.5) is ordered
+    when the intervals do not overlap, which is stricter than a test at their level. Holds when
+    both pairs are ordered as the paper says, fails when either is ordered the other way."""
+    if not use_rep:
+        return UNDECIDED, "", "the trajectory test gives no error on its gap: the test across replicas would"
+    e = [res[pa] for pa in NONERGODIC]
+    if any(x.get("between_low") is None or not np.isfinite(x.get("between_low", math.nan)) for x in e):
+        return UNDECIDED, "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC), \
+            "a spread with its interval at each of the three amplitudes"
+    ours = ", ".join(f"{m.label(pa)}: {x['between_fraction']:.2g} [{x['between_low']:.2g}, {x['between_high']:.2g}] sd"
+                     for pa, x in zip(NONERGODIC, e)) + " (spread, 95 % interval)"
+    grows = [lo["between_low"] > hi["between_high"] for lo, hi in zip(e, e[1:])]
+    shrinks = [lo["between_high"] < hi["between_low"] for lo, hi in zip(e, e[1:])]
+    if all(grows):
+        return HOLDS, ours, ""
+    if any(shrinks):
+        return FAILS, ours, ""
+    need = []
+    n = min(int(x.get("replicas") or 0) for x in e)
+    for (pa, lo), (pb, hi) in zip(zip(NONERGODIC, e), zip(NONERGODIC[1:], e[1:])):
+        if lo["between_low"] > hi["between_high"]:
+            continue
+        d = lo["between_fraction"] - hi["between_fraction"]
+        room = (lo["between_fraction"] - lo["between_low"]) + (hi["between_high"] - hi["between_fraction"])
+        pair = f"{m.label(pa)} > {m.label(pb)}"
+        # the intervals' half-widths fall as 1 / sqrt(replicas) at fixed taps
+        need.append(f"{pair}: ~{math.ceil(n * (room / d) ** 2 - 1e-9)} replicas if the spreads stay as measured"
+                    if d > 0 and n else f"{pair}: not ordered so as measured ({lo['between_fraction']:.2g} against "
+                    f"{hi['between_fraction']:.2g} sd), so no size is projected")
+    return UNDECIDED, ours, "; ".join(need)
 
 
 def claims_markdown(claims: list[Claim]) -> str:

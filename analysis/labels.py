@@ -76,6 +76,8 @@ LABELS: dict[str, str] = {
     "replica_ergodicity.f_statistic": "F (between / within)",
     "replica_ergodicity.between_fraction": "spread of the replicas' averages (ensemble sd)",
     "replica_ergodicity.detectable_fraction": "smallest spread detected at 80 % (ensemble sd)",
+    "replica_ergodicity.between_low": "lower end of the spread's 95 % interval (ensemble sd)",
+    "replica_ergodicity.between_high": "upper end of the spread's 95 % interval (ensemble sd)",
     "replica_ergodicity.ensemble_sd": "ensemble standard deviation",
     "replica_ergodicity.burn_in_from": "burn-in from",
     # --- Edwards (analysis.edwards.EdwardsResults.summary)

@@ -22,7 +22,14 @@ The test is a one-way random-effects ANOVA on **batch means** (Sokal 1997; Gelma
 4. the power: with a true sigma_r, F ~ lambda F(R - 1, R (b - 1)) with
    lambda = 1 + b sigma_r^2 / sigma_batch^2, so the smallest sigma_r detected with 80 %
    probability at level alpha is sqrt((lambda* - 1) MS_within / b), lambda* =
-   F_crit(1 - alpha) / F(1 - power) (``detectable_fraction``, in ensemble sd).
+   F_crit(1 - alpha) / F(1 - power) (``detectable_fraction``, in ensemble sd);
+5. the spread's confidence interval (``between_low``, ``between_high``, 95 %): the exact
+   interval of the variance ratio theta = sigma_r^2 / sigma_batch^2 of the balanced one-way
+   random-effects model, from F / (1 + b theta) ~ F(R - 1, R (b - 1)) (Scheffe 1959,
+   sec. 7.2): theta in [(F / F_hi - 1) / b, (F / F_lo - 1) / b], clipped at 0, then
+   sigma_r = sqrt(theta MS_within) in ensemble sd (MS_within taken as sigma_batch^2, which
+   its R (b - 1) degrees of freedom make nearly exact). It is what compares spreads at two
+   amplitudes (the paper's gap growing as A falls, analysis.claims).
 
 Before the comparison, a **stationarity check**: per replica, the least-squares trend of its
 batch means against the batch index, against the variance stationary series give that slope
@@ -61,6 +68,8 @@ MIN_BATCHES = 4
 MAX_BATCHES = 20
 ALPHA = 0.01
 POWER = 0.8
+#: Coverage of the spread's confidence interval.
+INTERVAL = 0.95
 
 
 @dataclass(frozen=True)
@@ -78,6 +87,8 @@ class ReplicaErgodicity:
     alpha: float
     between_fraction: float    # sd of the replicas' asymptotic means / ensemble sd (estimate)
     detectable_fraction: float  # the smallest such fraction seen with 80 % probability
+    between_low: float         # the spread's INTERVAL confidence interval (ensemble sd)
+    between_high: float
     ensemble_sd: float
     verdict: str
 
@@ -115,7 +126,7 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
     if b < MIN_BATCHES:
         need = int(math.ceil(MIN_BATCHES * BATCH_TAUS * tau))
         return ReplicaErgodicity(r_count, taps, burn_in, tau, b, 0, math.nan, math.nan, math.nan, math.nan,
-                                 alpha, math.nan, math.nan, sd, f"cannot tell: {taps} taps after burn-in are "
+                                 alpha, math.nan, math.nan, math.nan, math.nan, sd, f"cannot tell: {taps} taps after burn-in are "
                                  f"{taps / tau:.0f} autocorrelation times (tau_int = {tau:.1f}); "
                                  f"the test needs {need} taps ({MIN_BATCHES} batches of {BATCH_TAUS:g} tau_int)")
     m = taps // b
@@ -139,6 +150,8 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
     lam = stats.f.ppf(1 - alpha, d1, d2) / stats.f.ppf(1 - power, d1, d2)
     detectable = math.sqrt((lam - 1.0) * ms_within / b) / sd
     between = math.sqrt(max(0.0, (ms_between - ms_within) / b)) / sd
+    low, high = (math.sqrt(max(0.0, (f / stats.f.ppf(q, d1, d2) - 1.0) / b) * ms_within) / sd
+                 for q in (0.5 + INTERVAL / 2, 0.5 - INTERVAL / 2))
     if p_drift < alpha:
         verdict = (f"cannot tell: the replicas still drift within the {b * m} taps tested (drift F = "
                    f"{f_drift:.2f}, p = {p_drift:.2g}): a longer burn-in or more taps")
@@ -149,4 +162,4 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
         verdict = (f"consistent with ergodic (p = {p:.2g}): could detect replica averages spread by "
                    f">= {detectable:.2f} ensemble sd")
     return ReplicaErgodicity(r_count, taps, burn_in, tau, b, m, f, p, f_drift, p_drift, alpha, between,
-                             detectable, sd, verdict)
+                             detectable, low, high, sd, verdict)

@@ -247,8 +247,9 @@ PROSE = {
         "allows. Each replica's series is cut into batches of at least 10 τ_int and a one-way "
         "ANOVA compares the batch means between and within replicas (F), after a check that no replica "
         "still drifts (trends of its batch means; a drift gives 'cannot tell'); the spread of the "
-        "replicas' averages is given in ensemble standard deviations, with the smallest spread "
-        "the test detects with 80 % probability. It compares means only: replicas whose "
+        "replicas' averages is given in ensemble standard deviations, with its 95 % interval "
+        "(the random-effects model's exact interval) and the smallest spread the test detects "
+        "with 80 % probability. It compares means only: replicas whose "
         "histograms differ in shape but not in mean pass it."),
     "no_edwards": "No Edwards test (fewer than two amplitudes with an ensemble).",
 }
@@ -327,7 +328,8 @@ def _view(summary, figs: dict, title: str) -> dict:
            if summary["ergodicity"] else None)
     rep = (columns_table({_amp_head(float(k)): e for k, e in summary["replica_ergodicity"].items()},
                          context="replica_ergodicity", corner="quantity",
-                         order=("verdict", "between_fraction", "detectable_fraction", "p_value"),
+                         order=("verdict", "between_fraction", "between_low", "between_high", "detectable_fraction",
+                                "p_value"),
                          id="replica-ergodicity-results")
            if summary.get("replica_ergodicity") else None)
     edw = (columns_table({f"A = {format_value(e['amplitudes'][0])} / {format_value(e['amplitudes'][1])}": e

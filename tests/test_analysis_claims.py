@@ -14,7 +14,8 @@ PAPER = [4.5, 6.0, 6.5, 7.5, 7.9, 8.0]
 I = {4.5: 40, 6.0: 50, 6.5: 70, 7.5: 164, 7.9: 120, 8.0: 80}
 
 
-def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinear", volume_slope=1.0):
+def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinear", volume_slope=1.0,
+             spread_halfwidth=0.03):
     amps = [factor * a for a in PAPER]
     conv = {repr(float(factor * a)): {
         "converged": True, "verdict": "converged", "I": I[a], "I_se": i_se, "first_k1_below": 3,
@@ -24,7 +25,8 @@ def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinea
     for a, s in zip((4.5, 6.5, 7.5), rep_spread):
         rep[repr(float(factor * a))] = {"verdict": f"replica averages disagree (F = 9, p = 1e-9): their spread "
                                                    f"is {s} ensemble sd over 200 taps", "between_fraction": s,
-                                        "detectable_fraction": 0.08}
+                                        "detectable_fraction": 0.08, "replicas": 200,
+                                        "between_low": s - spread_halfwidth, "between_high": s + spread_halfwidth}
     for a in (6.0, 7.9, 8.0):
         rep[repr(float(factor * a))] = {"verdict": "consistent with ergodic (p = 0.4): could detect replica "
                                                    "averages spread by >= 0.08 ensemble sd", "between_fraction": 0.01,
@@ -53,8 +55,7 @@ def _verdicts(claims):
 
 def test_the_paper_s_numbers_make_every_claim_hold():
     v = _verdicts(judge(_summary(), _ensembles()))
-    # 4b (the gap grows as A falls) has no errors on the spreads: never decided
-    assert v == {"1": HOLDS, "2": HOLDS, "3a": HOLDS, "3b": HOLDS, "4a": HOLDS, "4b": UNDECIDED, "4c": HOLDS,
+    assert v == {"1": HOLDS, "2": HOLDS, "3a": HOLDS, "3b": HOLDS, "4a": HOLDS, "4b": HOLDS, "4c": HOLDS,
                  "5": HOLDS}
 
 
@@ -68,7 +69,18 @@ def test_the_opposite_numbers_make_them_fail():
     s["convergence"][repr(8.0)].update(I=9, I_se=0.5)
     v = _verdicts(judge(s, _ensembles(narrow=False)))
     assert v["1"] == FAILS and v["2"] == FAILS and v["3a"] == FAILS and v["3b"] == FAILS
-    assert v["4a"] == FAILS and v["4c"] == FAILS
+    assert v["4a"] == FAILS and v["4b"] == FAILS and v["4c"] == FAILS
+
+
+def test_gap_growth_within_the_intervals_cannot_be_decided_and_says_what_would():
+    # spreads 0.5 > 0.4 > 0.3, each +-0.06: neighbouring intervals overlap (room 0.12 for a
+    # difference of 0.1), so ~200 (0.12 / 0.1)^2 = 288 replicas would separate them
+    c = {c.id: c for c in judge(_summary(spread_halfwidth=0.06), _ensembles())}["4b"]
+    assert c.verdict == UNDECIDED and "0.5 [0.44, 0.56]" in c.ours
+    assert c.to_decide.count("~288 replicas") == 2, c.to_decide
+    # a reversal inside the intervals is not a failure, and no size is promised for it
+    c = {c.id: c for c in judge(_summary(rep_spread=(0.4, 0.45, 0.3), spread_halfwidth=0.06), _ensembles())}["4b"]
+    assert c.verdict == UNDECIDED and "not ordered so as measured (0.4 against 0.45 sd)" in c.to_decide
 
 
 def test_consistent_without_power_is_not_ergodic():
@@ -98,7 +110,7 @@ def test_wide_errors_cannot_decide_and_say_what_would():
 
 def test_the_amplitude_map_and_missing_amplitudes():
     v = _verdicts(judge(_summary(factor=0.8), _ensembles(factor=0.8), amplitude_factor=0.8))
-    assert set(v.values()) == {HOLDS, UNDECIDED} and v["4b"] == UNDECIDED
+    assert set(v.values()) == {HOLDS}
     s = _summary(factor=0.8)
     v = _verdicts(judge(s, _ensembles(factor=0.8), amplitude_factor=1.0))   # forgot the map:
     assert v["4a"] == NOT_RUN and v["4c"] == NOT_RUN      # 4.5, 6.5, 7.5, 7.9, 8 are not in 3.6 ... 6.4

@@ -88,3 +88,26 @@ def test_bad_input_is_named():
         replica_ergodicity(_replicas(4), burn_in=5000)
     with pytest.raises(ValueError, match="replicas x taps"):
         replica_ergodicity(np.ones(10), burn_in=0)
+
+
+def test_spread_interval_covers_the_true_spread_at_its_level():
+    # Replicas offset by sd 0.5 (the true spread 0.5 / the ensemble sd): the 95 % interval must
+    # cover it in about 95 % of 200 ensembles (binomial sd 1.5 %; 0.91-0.99 is +-2.6 sd).
+    # Measured: 0.965; at no spread, 0.975 (the lower end clipped at 0: exactly 1 - 0.025).
+    hits = []
+    for s in range(200):
+        res = replica_ergodicity(_replicas(5000 + s, offsets=0.5), burn_in=0)
+        assert res.between_low <= res.between_fraction <= res.between_high
+        hits.append(res.between_low <= 0.5 / res.ensemble_sd <= res.between_high)
+    assert 0.91 <= np.mean(hits) <= 0.99
+
+
+def test_spread_interval_is_the_exact_random_effects_interval():
+    res = replica_ergodicity(_replicas(11, offsets=0.4), burn_in=0)
+    r, b = 32, res.batches
+    d1, d2 = r - 1, r * (b - 1)
+    x = _replicas(11, offsets=0.4)
+    means = x[:, x.shape[1] - b * res.batch_taps:].reshape(r, b, res.batch_taps).mean(axis=2)
+    msw = np.sum((means - means.mean(axis=1, keepdims=True)) ** 2) / d2
+    theta_lo = (res.f_statistic / stats.f.ppf(0.975, d1, d2) - 1) / b
+    assert res.between_low == pytest.approx(np.sqrt(max(0.0, theta_lo) * msw) / res.ensemble_sd, rel=1e-10)
