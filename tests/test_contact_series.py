@@ -11,7 +11,7 @@ from scipy import stats
 from analysis.extrapolation import paired_extrapolation
 from analysis.store import ResultsStore
 from validation.compare import write_comparisons
-from validation.contact_series import contact_time_series
+from validation.contact_series import contact_time_series, series_markdown
 
 TCS = (1e-2, 3e-3, 1e-3)
 
@@ -281,3 +281,25 @@ def test_fewer_than_ten_pairs_give_a_provisional_row_and_no_verdict(tmp_path):
     (s,) = contact_time_series(ref, dem, tail=2)
     assert all(r["state"] == "provisional" for r in s["rows"])
     assert all(v["status"] == "cannot tell" and "provisional" in v["detail"] for v in s["verdicts"])
+
+
+def test_the_pooled_series_is_the_per_pair_mean_over_the_amplitudes(tmp_path):
+    # pooling is linear: the per-pair mean over A extrapolated must equal the mean over A of
+    # each amplitude's extrapolation (same pairs), and its error comes from the per-pair spread
+    rng = np.random.default_rng(9)
+    seeds = np.arange(12, dtype=np.uint64)
+    nv = 30 * math.pi / 6
+    base = {a: 40.0 + a + rng.normal(0, 0.5, (12, 5)) for a in (4.5, 6.0, 8.0)}
+    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
+    dem = [_store(tmp_path / f"lammps-{tc:g}.h5", "lammps", tc,
+                  {a: nv / (nv / v - 1.5 * tc + 0.002 + rng.normal(0, 1e-3, v.shape)) for a, v in base.items()},
+                  seeds) for tc in TCS]
+    s = contact_time_series(ref, dem, tail=2)[0]
+    for meas in ("volume", "bulk_volume"):
+        p, rows = s["pooled"][meas], [r for r in s["rows"] if r["measure"] == meas]
+        assert p["n"] == 12 and p["amplitudes"] == 3
+        assert p["extrapolated"] == pytest.approx(np.mean([r["extrapolated"] for r in rows]), rel=1e-9)
+        assert p["stiffest"] == pytest.approx(np.mean([r["differences"][-1] for r in rows]), rel=1e-9)
+        assert p["extrapolated"] == pytest.approx(0.002, abs=4 * p["extrapolated_se"])
+    md = "\n".join(series_markdown([s]))
+    assert "pooled over the 3 amplitudes, pair by pair (V, 12 pairs)" in md

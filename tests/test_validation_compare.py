@@ -394,4 +394,30 @@ def test_pairs_on_the_same_seeds_are_called_the_same_beds_only_when_tap_0_agrees
     assert any(v["claim"].startswith("paired replicas (same beds)") for v in same["verdicts"])
     assert not other["same_beds"] and any("pairs differ (tap 0" in w for w in other["warnings"])
     claims = [v["claim"] for v in other["verdicts"] if v["claim"].startswith("paired")]
-    assert len(claims) == 4 and all(c.startswith("paired replicas (same seeds, different beds)") for c in claims)
+    assert len(claims) == 6 and all(c.startswith("paired replicas (same seeds, different beds)") for c in claims)
+
+
+def test_pooling_over_amplitudes_is_per_pair_with_a_hotelling_test_of_a_common_offset():
+    from scipy import stats
+
+    from validation.compare import _pooled_over_amplitudes
+    rng = np.random.default_rng(12)
+    bed = rng.normal(0, 1e-3, 16)                      # one bed per pair: correlated across A
+    d = [bed + rng.normal(0, 3e-4, 16) + off for off in (0.004, 0.002, 0.0)]
+    phi = [np.full(16, 0.6)] * 3
+    p = _pooled_over_amplitudes(d, phi)
+    per_pair = np.mean(d, axis=0)
+    assert p["n"] == 16 and p["difference"] == pytest.approx(per_pair.mean())
+    assert p["se"] == pytest.approx(per_pair.std(ddof=1) / 4.0)      # the bed's spread is in it
+    assert p["dependence_p"] < 1e-6                                   # offsets 4e-3 apart
+    # the contrasts chosen do not matter: the last two instead of the first two
+    assert _pooled_over_amplitudes(d[::-1], phi)["dependence_F"] == pytest.approx(p["dependence_F"], rel=1e-9)
+    # two amplitudes: Hotelling's F is the paired t statistic squared (scipy)
+    two = _pooled_over_amplitudes(d[:2], phi[:2])
+    ref = stats.ttest_rel(d[0], d[1])
+    assert two["dependence_F"] == pytest.approx(ref.statistic ** 2, rel=1e-9)
+    assert two["dependence_p"] == pytest.approx(ref.pvalue, rel=1e-9)
+    # a pair incomplete at one amplitude is left out of the pooled value
+    d[1] = d[1].copy()
+    d[1][3] = np.nan
+    assert _pooled_over_amplitudes(d, phi)["n"] == 15

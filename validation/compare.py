@@ -243,6 +243,62 @@ def _paired_equivalence(rows) -> tuple[str, str]:
     return "no power", "; ".join(parts)
 
 
+def _pooled_over_amplitudes(diffs, phis) -> dict | None:
+    """The paired phi difference averaged over the amplitudes pair by pair, over the pairs
+    complete at every amplitude: a pair's beds are the same bed at every amplitude (one seed),
+    so its differences at two amplitudes are correlated and pooling must be per pair, never by
+    inverse variance across amplitudes. Also Hotelling's T^2 on each pair's contrasts
+    d_A - mean_A d (k - 1 of them), the test of a common offset at every amplitude:
+    F = (n - q) / (q (n - 1)) T^2 ~ F(q, n - q), q = k - 1, needing n > q."""
+    d, ph = np.vstack(diffs), np.vstack(phis)          # [amplitudes, pairs]
+    ok = np.all(np.isfinite(d), axis=0) & np.all(np.isfinite(ph), axis=0)
+    n, k = int(ok.sum()), d.shape[0]
+    if n < 2:
+        return None
+    d, ph = d[:, ok], ph[:, ok]
+    per_pair = d.mean(axis=0)
+    mean, se = float(per_pair.mean()), float(per_pair.std(ddof=1) / math.sqrt(n))
+    out = {"n": n, "amplitudes": k, "difference": mean, "se": se, "phi": float(ph.mean()),
+           "relative": mean / float(ph.mean()), "relative_se": se / float(ph.mean()),
+           "dependence_F": math.nan, "dependence_dof": [k - 1, n - k + 1], "dependence_p": math.nan}
+    q = k - 1
+    if n > q:
+        y = (d - per_pair)[:q].T                        # [pairs, q]: the contrasts
+        ybar = y.mean(axis=0)
+        cov = np.atleast_2d(np.cov(y, rowvar=False))
+        try:
+            t2 = float(n * ybar @ np.linalg.solve(cov, ybar))
+        except np.linalg.LinAlgError:
+            return out
+        f = (n - q) / (q * (n - 1)) * t2
+        out.update(dependence_F=f, dependence_p=float(stats.f.sf(f, q, n - q)))
+    return out
+
+
+def _pooled_verdict(p: dict, alpha: float) -> tuple[str, str]:
+    """Status and detail of the pooled equivalence test (one test, t at 97.5 %)."""
+    n, tol = p["n"], RESOLUTION * abs(p["phi"])
+    judged = judge_difference(p["difference"], p["se"], n, p["phi"], float(stats.t.ppf(0.975, n - 1)))
+    pct = (f"{100 * p['relative']:+.2f} ± {100 * p['relative_se']:.2f} % over {n} pairs complete at all "
+           f"{p['amplitudes']} amplitudes")
+    dep = ""
+    if math.isfinite(p["dependence_p"]):
+        dep = (f"; a common offset at every amplitude: Hotelling F = {p['dependence_F']:.2f} "
+               f"({p['dependence_dof'][0]}, {p['dependence_dof'][1]}), p = {p['dependence_p']:.2g}"
+               + (": the difference depends on A, so the pooled value averages unequal differences"
+                  if p["dependence_p"] < alpha else ""))
+    if judged["beyond"]:
+        return "fails", f"beyond: {pct}{dep}"
+    if n >= VERDICT_PAIRS and judged["equivalent"]:
+        return "holds", f"{pct}{dep}"
+    if n < VERDICT_PAIRS:
+        return "no power", f"fewer than {VERDICT_PAIRS} pairs: {pct}{dep}"
+    m = replicas_for_power(n, p["se"], tol)
+    why = (f"~{m} pairs for 80 % power at a true difference of 0" if m > n else
+           "the difference itself lies near the margin: more pairs only narrow it")
+    return "no power", f"cannot tell at this size: {pct}{' (differs from 0)' if judged['differs'] else ''}, {why}{dep}"
+
+
 class EngineComparison:
     """Compare two results files; the constructor stores, :meth:`run` computes."""
 
@@ -297,6 +353,7 @@ class EngineComparison:
         nv = ra.n_particles * math.pi / 6.0
         rows: list[MeasureComparison] = []
         hist: dict = {}
+        by_pair: dict = {m: ([], []) for m in MEASURES}   # per measure: per amplitude, pair diffs and phi_a
         for a in amps:
             da, db = ra.completed(a), rb.completed(a)
             for m in MEASURES:
@@ -332,9 +389,13 @@ class EngineComparison:
                     diff = qb[pair_b] - qa[pair_a]
                     md, sd, nd = mean_se(diff)
                     row.paired_n, row.paired_phi_difference, row.paired_phi_difference_se = nd, md, sd
+                    by_pair[m][0].append(diff)
+                    by_pair[m][1].append(qa[pair_a])
                 rows.append(row)
                 hist[(a, m)] = (fa, fb)
-        verdicts, spearman = self._verdicts(rows, amps, labels, paired, same_beds)
+        pooled = ({m: _pooled_over_amplitudes(*by_pair[m]) for m in MEASURES}
+                  if paired and len(amps) >= 2 else {})
+        verdicts, spearman = self._verdicts(rows, amps, labels, paired, same_beds, pooled)
         structure = self._structure(amps, taps)
         for a, st in structure.items():
             peaks_agree = bool(abs(st["first_peak_a"] - st["first_peak_b"]) <= 2 * st["bin_width"] + 1e-12)
@@ -356,7 +417,7 @@ class EngineComparison:
             "scene_differences": diffs, "scene_notes": scene_notes, "warnings": warnings,
             "taps_compared": [first, taps], "paired": paired, "same_beds": same_beds,
             "paired_replicas": len(common), "alpha": self.alpha,
-            "rows": [asdict(r) for r in rows], "spearman": spearman, "verdicts": verdicts,
+            "rows": [asdict(r) for r in rows], "pooled": pooled, "spearman": spearman, "verdicts": verdicts,
             "structure": {repr(a): {k: v for k, v in st.items() if not k.startswith("_")}
                           for a, st in structure.items()},
         }
@@ -364,7 +425,7 @@ class EngineComparison:
         self._hist = hist
         return self
 
-    def _verdicts(self, rows, amps, labels, paired, same_beds=True):
+    def _verdicts(self, rows, amps, labels, paired, same_beds=True, pooled=None):
         verdicts, spearman = [], {}
         la, lb = labels
         pairs = {True: "paired replicas (same beds)", False: "paired replicas (same seeds, different beds)",
@@ -434,6 +495,11 @@ class EngineComparison:
                 verdicts.append(verdict(
                     f"{pairs}: the mean φ difference is within {100 * RESOLUTION:g} % "
                     f"of φ ({mv}; equivalence test)", *_paired_equivalence(rs)))
+                if (pooled or {}).get(m):
+                    verdicts.append(verdict(
+                        f"{pairs}, pooled over the amplitudes pair by pair: the mean φ difference "
+                        f"is within {100 * RESOLUTION:g} % of φ ({mv}; equivalence test)",
+                        *_pooled_verdict(pooled[m], self.alpha)))
         return verdicts, spearman
 
     def _structure(self, amps, tap: int) -> dict:

@@ -101,6 +101,23 @@ def _phi_tails(r, amplitude, measure, first, taps):
     return replica_means(nv / v, first, r.completed(amplitude))
 
 
+def _pooled_series(tcs, ys, es) -> dict | None:
+    """The series averaged over the amplitudes pair by pair (a pair is one bed at every
+    amplitude, so its amplitudes are correlated and only a per-pair mean has an honest error):
+    the stiffest contact's paired difference and the p = 1 extrapolation, over the pairs
+    complete at every amplitude and contact time."""
+    y, e = np.mean(np.stack(ys), axis=0), np.mean(np.stack(es), axis=0)   # NaN where any amplitude is
+    ok = np.all(np.isfinite(y), axis=0) & np.isfinite(e)
+    if ok.sum() < MIN_PAIRS:
+        return None
+    lin = paired_extrapolation(np.asarray(tcs), y, e)
+    phi = float(e[ok].mean())
+    return {"n": lin.n, "amplitudes": len(ys), "phi_reference": phi,
+            "stiffest": lin.differences[-1], "stiffest_se": lin.differences_se[-1],
+            "extrapolated": lin.difference, "extrapolated_se": lin.difference_se,
+            "relative": lin.difference / phi, "relative_se": lin.difference_se / phi}
+
+
 def contact_time_series(reference, stores, *, tail: int | None = None) -> list[dict]:
     """One series per engine among ``stores`` with at least two contact times.
 
@@ -143,6 +160,7 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
         seeds = sorted(seeds)
         amps = sorted(set(ref.amplitudes).intersection(*[set(m[2].amplitudes) for m in members]))
         rows, pending = [], []
+        stacks: dict = {meas: ([], []) for meas in MEASURES}    # per measure: y and e at every amplitude
         for a in amps:
             for meas in MEASURES:
                 def aligned(r):
@@ -151,6 +169,8 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
                     return np.array([vals[idx[s]] for s in seeds])
                 e = aligned(ref)
                 y = np.vstack([aligned(m[2]) for m in members])
+                stacks[meas][0].append(y)
+                stacks[meas][1].append(e)
                 ok = np.all(np.isfinite(y), axis=0) & np.isfinite(e)
                 if ok.sum() < MIN_PAIRS:                      # too few complete pairs yet
                     pending.append({"amplitude": a, "measure": meas,
@@ -160,7 +180,9 @@ def contact_time_series(reference, stores, *, tail: int | None = None) -> list[d
                 fits = {q: paired_extrapolation(np.asarray(tcs) ** q, y, e) for q in EXPONENTS}
                 rows.append(_row(a, meas, fits, float(e[ok].mean()), dropped=len(seeds) - int(ok.sum()),
                                  amplitudes=len(amps)))
+        pooled = {meas: _pooled_series(tcs, *stacks[meas]) for meas in MEASURES if len(stacks[meas][0]) >= 2}
         out.append({"engine": engine, "contact_times": tcs, "paths": [str(m[1]) for m in members],
+                    "pooled": {k: v for k, v in pooled.items() if v},
                     "reference": str(reference), "reference_engine": ref.engine,
                     "differing_settings": differing, "differing_diagnostics": diagnostics, "tail_taps": t, "paired_seeds": len(seeds),
                     "capped": [settling_counts(r) for r in [ref] + [m[2] for m in members]],
@@ -342,6 +364,11 @@ def series_markdown(series: list[dict]) -> list[str]:
                          + f" | — | — | pending: complete replicas {done} "
                          f"({s['reference_engine']}, then t_c = " + ", ".join(f"{tc:g}" for tc in tcs) + ") |")
         lines.append("")
+        for meas, p in (s.get("pooled") or {}).items():
+            lines.append(f"* pooled over the {p['amplitudes']} amplitudes, pair by pair ({_WORD[meas]}, {p['n']} pairs): "
+                         f"Δφ = {format_value(p['stiffest'], p['stiffest_se'])} at t_c = {tcs[-1]:g}, "
+                         f"{format_value(p['extrapolated'], p['extrapolated_se'])} at t_c -> 0 (p = 1), "
+                         f"{100 * p['relative']:+.2f} ± {100 * p['relative_se']:.2f} % of φ")
         if not s["rows"]:
             lines.append(f"* **pending**: no amplitude has {MIN_PAIRS} replicas complete in every store yet; "
                          "no verdict.")
