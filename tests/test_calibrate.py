@@ -29,7 +29,14 @@ def test_the_measured_table_is_the_requested_constant_e_and_runs_in_edmd(tmp_pat
     # of it at every speed (the bound the leg's own calibration test uses), pair and wall alike
     for e in curve["pair"] + curve["wall"]:
         assert e == pytest.approx(requested, rel=0.02)
-    assert doc["timestep_error_max"] < 0.01            # halving dt moves e by less than 1e-2
+    # halving dt moves e by < 8e-3 and the step grid's phase by up to 0.015 (pair, u = 8,
+    # measured): together within the 2 % that the leg's own calibration bound allows
+    assert doc["timestep_error_max"] < 0.02
+    # the error covers the step grid's phase too: the same collision half a step later on the grid
+    for g in ("pair", "wall"):
+        assert len(curve[g + "_phase"]) == len(curve["speeds"])
+        assert all(err >= abs(e - ph) for e, ph, err in zip(curve[g], curve[g + "_phase"], curve[g + "_err"]))
+        assert any(ph != e for e, ph in zip(curve[g], curve[g + "_phase"]))   # the shift moved the grid
     text = (out / "law.toml").read_text()
     table = tomllib.loads(text)["restitution"]
     law = Restitution.from_mapping(table)

@@ -333,13 +333,15 @@ class RestitutionCurve:
     speeds: np.ndarray         # impact speeds u
     pair: np.ndarray           # e(u), two spheres
     wall: np.ndarray           # e(u), a sphere on the wall
-    pair_err: np.ndarray       # |e(dt) - e(dt/2)|: the timestep's share of the error
-    wall_err: np.ndarray
+    pair_err: np.ndarray       # the timestep's share of the error: the larger of |e(dt) - e(dt/2)| and
+    wall_err: np.ndarray       # |e(dt) - e(dt, grid shifted by half a step)| (the step grid's phase)
     contact_times: np.ndarray  # pair, measured
     max_overlaps: np.ndarray   # pair, measured
     damping: str = "coeff_restitution"
     damping_coefficient: float | None = None
     wall_damping_coefficient: float | None = None
+    pair_phase: np.ndarray | None = None   # e(dt) with the contact's start half a step later on the grid
+    wall_phase: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
@@ -360,12 +362,16 @@ class RestitutionCurve:
 
 def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
     """Measure e(u) for ``params`` (a :class:`validation.lammps_scene.LammpsParams`) at each
-    speed, for pairs and the wall, at the leg's timestep and at half of it."""
+    speed, for pairs and the wall, at the leg's timestep, at half of it, and at the leg's
+    timestep with the gap lengthened by half a step's flight (u dt / 2), which moves the step
+    grid's phase against the contact by half a step: a short fast contact's e depends on that
+    phase by more than halving dt shows (up to 7e-3 at u = 8, t_c = 1e-2, dt = t_c / 20), and a
+    bed's collisions meet the grid at every phase, so the error is the larger of the two."""
     speeds = np.asarray(speeds, dtype=np.float64)
     if speeds.ndim != 1 or speeds.size < 2 or not np.all(np.diff(speeds) > 0) or speeds[0] <= 0:
         raise ValueError(f"calibration speeds must be >= 2 increasing positive values, got {speeds.tolist()}")
     dt = params.timestep
-    out = {k: [] for k in ("pair", "wall", "pair_err", "wall_err", "tc", "ov")}
+    out = {k: [] for k in ("pair", "wall", "pair_err", "wall_err", "pair_phase", "wall_phase", "tc", "ov")}
     for u in speeds:
         for geom in ("pair", "wall"):
             # the gap scales with the speed so that a slow collision does not spend its steps in flight
@@ -376,15 +382,19 @@ def restitution_curve(params, restitution: float, speeds) -> RestitutionCurve:
                       wall_damping_coefficient=params.wall_damping_coefficient)
             full = lammps_collision(geom, timestep=dt, **kw)
             half = lammps_collision(geom, timestep=dt / 2.0, **kw)
-            out[geom].append(full.restitution_measured)
-            out[geom + "_err"].append(abs(full.restitution_measured - half.restitution_measured))
+            shifted = lammps_collision(geom, timestep=dt, **{**kw, "gap": gap + 0.5 * float(u) * dt})
+            e = full.restitution_measured
+            out[geom].append(e)
+            out[geom + "_phase"].append(shifted.restitution_measured)
+            out[geom + "_err"].append(max(abs(e - half.restitution_measured), abs(e - shifted.restitution_measured)))
             if geom == "pair":
                 out["tc"].append(full.contact_time)
                 out["ov"].append(full.max_overlap)
     a = {k: np.asarray(v) for k, v in out.items()}
     return RestitutionCurve(params.contact_model, float(params.stiffness), float(restitution), float(dt), speeds,
                             a["pair"], a["wall"], a["pair_err"], a["wall_err"], a["tc"], a["ov"],
-                            params.damping, params.damping_coefficient, params.wall_damping_coefficient)
+                            params.damping, params.damping_coefficient, params.wall_damping_coefficient,
+                            a["pair_phase"], a["wall_phase"])
 
 
 def plot_restitution_curve(curve: RestitutionCurve, path, *, edmd_law: Restitution | None = None,
@@ -435,7 +445,8 @@ def calibrate(scene, outdir, *, speeds=None, elastic_below: float | None = None)
            if curve.damping == "viscoelastic"
            else f", requested e = {curve.restitution_requested:g}")
         + f", dt = {curve.timestep:.3g}), measured by head-on pair collisions\n"
-        "# (tapsuite calibrate lammps; the wall's e(u) and each value's timestep error: calibration.json)\n"
+        "# (tapsuite calibrate lammps; the wall's e(u) and each value's timestep error, step and phase: "
+        "calibration.json)\n"
         + (f"# e = 1 at and below u = {elastic_below:g} (--elastic-below): the closest law an event-driven bed "
            "runs to rest\n" if elastic_below is not None else "")
         + dump_toml({"restitution": table}))
