@@ -21,7 +21,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from analysis.exact import spearman_exact
-from analysis.scope import EDWARDS_CURVATURE_REPLICAS
+from analysis.replica_ergodicity import spread_bound
+from analysis.scope import EDWARDS_CURVATURE_REPLICAS, PAPER_EPS, replicas_for_eps
 
 HOLDS, FAILS, UNDECIDED, NOT_RUN = "holds", "fails", "cannot be decided at this size", "not run"
 #: The paper's amplitudes of each claim.
@@ -35,10 +36,19 @@ BOOTSTRAP, SEED = 1000, 20120601
 #: Claim 2's "much later": I(A) at least this many times the first tap at which the k = 1
 #: criterion holds (the paper: the k = 1 test passes within a few taps, I(7.5) = 164).
 LATER_FACTOR = 3.0
-#: Claim 4b's power requirement when no nonergodic spread was measured to compare with: a test
-#: that could not see replica averages spread by a quarter of the ensemble's sd (the settling
-#: tolerance's scale) cannot vouch for ergodicity.
-ERGODIC_TOLERANCE_SD = 0.25
+#: The smallest gap the paper's own Fig. 4 test could see, in ensemble sd: KS between ~1000
+#: uncorrelated trajectory values and ~2000 ensemble values rejects at 99 % above
+#: eps* = 1.63 sqrt(1/1000 + 1/2000) = 0.063, and a normal shifted by mu has KS distance
+#: 2 Phi(mu / 2) - 1 ~ mu / sqrt(2 pi), so mu ~ 0.16 sd. A replica spread bounded below it
+#: (the upper bound at 1 - 0.05 / k over the k amplitudes tested) is an absence the paper would
+#: have seen: claim 4a fails there, and claim 4c holds when both ergodic amplitudes are bounded
+#: below it (or below the smallest spread measured at the nonergodic amplitudes, if smaller).
+PAPER_DETECTABLE_SD = 1.63 * math.sqrt(1 / 1000 + 1 / 2000) * math.sqrt(2 * math.pi)
+#: Claims 2 and 3b judge equilibrium steps; an I found at a KS resolution coarser than this
+#: (the scope's "resolved" level for Figs. 2-3, 1.5 x the paper's eps*) cannot show the paper's
+#: relaxation, so it can never make them fail. I's bootstrap error is floored at one tap.
+I_RESOLVED_EPS = 1.5 * PAPER_EPS
+I_SE_FLOOR = 1.0
 
 
 @dataclass
@@ -142,13 +152,20 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             continue
         c = conv[_key(a)]
         k1, i, ise = c.get("first_k1_below"), c.get("I"), c.get("I_se")
-        rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)}")
+        eps = float(c.get("eps_star", math.nan))
+        rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)} (eps* = {eps:.2g})")
         if c["converged"] and k1 is not None and ise is not None:
+            ise = max(float(ise), I_SE_FLOOR)
             bar = LATER_FACTOR * max(int(k1), 1)
             if i - Z * ise > bar:
                 verdicts.append(HOLDS)
-            elif i + Z * ise < bar:
+            elif i + Z * ise < bar and eps <= I_RESOLVED_EPS:
                 verdicts.append(FAILS)
+            elif i + Z * ise < bar:
+                verdicts.append(UNDECIDED)
+                needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} is early, but at eps* = {eps:.2g} the test cannot "
+                             f"see the paper's slow relaxation (eps* <= {I_RESOLVED_EPS:.3g}: ~"
+                             f"{replicas_for_eps(I_RESOLVED_EPS, eps, int(c['n_replicas']))} replicas)")
             else:
                 verdicts.append(UNDECIDED)
                 needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} against {LATER_FACTOR:g} x tap {k1}: a smaller "
@@ -166,21 +183,32 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     amps = sorted(float(x) for x in summary["amplitudes"])
     vols = [conv[_key(x)]["mean_volume"] for x in amps]
     ses = [conv[_key(x)]["mean_volume_se"] for x in amps]
-    if len(amps) >= 3:
-        sp = spearman_exact(amps, vols)
+    n3 = min(int(conv[_key(x)]["n_replicas"]) for x in amps)
+    if len(amps) >= 2 and all(math.isfinite(e) and e > 0 for e in ses):
+        # the weighted least-squares slope of <V> against A with its error (the errors are the
+        # replicas' own; amplitudes are run on independent taps past I(A)); Spearman beside it
+        # (with 6 amplitudes one neighbour swap gives p = 0.017, and 6.32, 6.4 are 0.08 apart)
+        w = 1.0 / np.asarray(ses) ** 2
+        x, y = np.asarray(amps), np.asarray(vols)
+        xm = float(np.sum(w * x) / np.sum(w))
+        sxx = float(np.sum(w * (x - xm) ** 2))
+        slope = float(np.sum(w * (x - xm) * y) / sxx)
+        slope_se = 1.0 / math.sqrt(sxx)
         steps = [(vols[i + 1] - vols[i]) / math.hypot(ses[i], ses[i + 1]) for i in range(len(amps) - 1)]
-        ours = (f"Spearman rho = {sp.rho:.2f}, exact p = {sp.pvalue:.2g} ({len(amps)} amplitudes); "
-                f"neighbour steps in errors: {', '.join(f'{z:+.1f}' for z in steps)}")
-        alpha = summary["settings"]["alpha"]
-        if sp.pvalue < alpha:
-            v = HOLDS if sp.rho > 0 else FAILS
-            need = ""
+        sp = spearman_exact(amps, vols) if len(amps) >= 3 else None
+        ours = (f"d<V>/dA = {_fmt(slope, slope_se)} (weighted least squares, {len(amps)} amplitudes); "
+                + (f"Spearman rho = {sp.rho:.2f}, exact p = {sp.pvalue:.2g}; " if sp else "")
+                + f"neighbour steps in errors: {', '.join(f'{z:+.1f}' for z in steps)}")
+        if slope > Z * slope_se:
+            v, need = HOLDS, ""
+        elif slope < -Z * slope_se:
+            v, need = FAILS, ""
         else:
             v = UNDECIDED
-            need = (f"more amplitudes (the exact p of {len(amps)} cannot go below {sp.min_pvalue:.2g})"
-                    if sp.min_pvalue >= alpha else "smaller errors on <V>")
+            k = _replicas_to_tell(n3, slope, slope_se)
+            need = f"~{k} replicas per amplitude if the slope stays as measured" if k else "smaller errors on <V>"
     else:
-        ours, v, need = f"{len(amps)} amplitudes", UNDECIDED, "at least 3 amplitudes"
+        ours, v, need = f"{len(amps)} amplitudes", UNDECIDED, "at least 2 amplitudes with errors on <V>"
     out.append(Claim("3a", "<V> grows with A", "Fig. 3", ours, v, need))
 
     # --- 3b. I(A) non-monotonic: rises 6 -> 7.5, falls 7.5 -> 8
@@ -191,7 +219,8 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         c1, c2 = conv[_key(a1)], conv[_key(a2)]
         if not (c1["converged"] and c2["converged"]) or c1.get("I_se") is None or c2.get("I_se") is None:
             return None, f"I({p1:g}) = {_fmt(c1.get('I'), c1.get('I_se'))}, I({p2:g}) = {_fmt(c2.get('I'), c2.get('I_se'))}"
-        d, se = c2["I"] - c1["I"], math.hypot(c1["I_se"], c2["I_se"])
+        d = c2["I"] - c1["I"]
+        se = math.hypot(max(c1["I_se"], I_SE_FLOOR), max(c2["I_se"], I_SE_FLOOR))
         return (d, se), f"I({p2:g}) - I({p1:g}) = {_fmt(float(d), se)}"
     rise, rtext = step(*I_RISE)
     fall, ftext = step(*I_FALL)
@@ -199,6 +228,13 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         v, need = NOT_RUN, ""
     elif rise is None or fall is None:
         v, need = UNDECIDED, "an equilibrium step with a bootstrap error at each of the three amplitudes"
+    elif len(ns3b := {int(conv[_key(m(pa))]["n_replicas"]) for pa in (*I_RISE, I_FALL[1])}) > 1:
+        # I depends on the replica count (eps* does): only the same n at every amplitude compares
+        v, need = UNDECIDED, f"the same replica count at the three amplitudes (now {sorted(ns3b)})"
+    elif max(float(conv[_key(m(pa))].get("eps_star", math.nan)) for pa in (*I_RISE, I_FALL[1])) > I_RESOLVED_EPS:
+        eps3 = max(float(conv[_key(m(pa))]["eps_star"]) for pa in (*I_RISE, I_FALL[1]))
+        v, need = UNDECIDED, (f"I resolved at eps* <= {I_RESOLVED_EPS:.3g} (now {eps3:.2g}: ~"
+                              f"{replicas_for_eps(I_RESOLVED_EPS, eps3, min(ns3b))} replicas)")
     else:
         up, down = rise[0] > Z * rise[1], fall[0] < -Z * fall[1]
         if up and down:
@@ -216,9 +252,10 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
 
     # --- 4. ergodicity: nonergodic at 4.5, 6.5, 7.5 (the gap growing as A falls); ergodic at 7.9, 8.
     # One source for all five amplitudes: the test across replicas when it ran at all of them,
-    # else the trajectory test. A "consistent" verdict counts only with the power to have seen
-    # a violation: its detectable spread at most the smallest spread measured at the nonergodic
-    # amplitudes (or ERGODIC_TOLERANCE_SD when none was measured).
+    # else the trajectory test. A "consistent" verdict counts only where it bounds the gap: across
+    # replicas, the spread's upper bound at 1 - 0.05 / k (k amplitudes tested together) below
+    # PAPER_DETECTABLE_SD (and below the smallest spread measured at the nonergodic amplitudes,
+    # for claim 4c); by trajectory, its detectable shift below the same.
     amps4 = NONERGODIC + ERGODIC
     mapped = {pa: m(pa) for pa in amps4}
     use_rep = all(a is not None and _key(a) in rep for a in mapped.values())
@@ -231,22 +268,34 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             return "nonergodic"
         return "ergodic" if t.startswith("consistent") else "undecided"
 
-    def detectable(e):
-        return e.get("detectable_fraction") if use_rep else e.get("detectable_shift_sd")
+    def bound(e, k):
+        """The largest spread (ensemble sd) the data allow at 1 - 0.05 / k, or the trajectory
+        test's detectable shift; None when the test did not run."""
+        if not use_rep:
+            return e.get("detectable_shift_sd")
+        f, w, r, b = (e.get(x) for x in ("f_statistic", "within_fraction", "replicas", "batches"))
+        if None in (f, w, r, b) or not (math.isfinite(f) and math.isfinite(w)) or b < 2:
+            return None
+        return spread_bound(f, int(r), int(b), w, 0.05 / k)
 
     words = {pa: word(e) if e else None for pa, e in res.items()}
     spreads = [res[pa].get("between_fraction") for pa in NONERGODIC
                if words[pa] == "nonergodic" and res[pa].get("between_fraction") is not None]
-    tol = min(spreads) if spreads else ERGODIC_TOLERANCE_SD
-    powered = {pa: (e is not None and detectable(e) is not None and detectable(e) <= tol) for pa, e in res.items()}
+    tol = min([PAPER_DETECTABLE_SD] + spreads)
+    bounds = {pa: (bound(e, len(NONERGODIC) if pa in NONERGODIC else len(ERGODIC)) if e else None)
+              for pa, e in res.items()}
+    bounded = {pa: (b is not None and b < (PAPER_DETECTABLE_SD if pa in NONERGODIC else tol))
+               for pa, b in bounds.items()}
 
     def txt(pa):
         e = res[pa]
         if e is None:
             return "not run"
-        d = detectable(e)
-        return (str(e.get("verdict")).split(": could")[0].split(": their spread")[0]
-                + (f"; detects spreads >= {d:.2g} sd" if d is not None and words[pa] != "nonergodic" else "")
+        d = bounds[pa]
+        k = len(NONERGODIC) if pa in NONERGODIC else len(ERGODIC)
+        what = ("" if d is None or words[pa] == "nonergodic" else
+                f"; spread <= {d:.2g} sd at {100 * (1 - 0.05 / k):.3g} %" if use_rep else f"; detects shifts >= {d:.2g} sd")
+        return (str(e.get("verdict")).split(": could")[0].split(": their spread")[0] + what
                 + (f"; spread {e['between_fraction']:.2g} sd" if words[pa] == "nonergodic"
                    and e.get("between_fraction") is not None else ""))
 
@@ -256,11 +305,15 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         v4a, need4a = NOT_RUN, ""
     elif all(w == "nonergodic" for w in ws):
         v4a, need4a = HOLDS, ""
-    elif any(w == "ergodic" and powered[pa] for pa, w in zip(NONERGODIC, ws)):
+    elif any(w == "ergodic" and bounded[pa] for pa, w in zip(NONERGODIC, ws)):
         v4a, need4a = FAILS, ""
     else:
         v4a = UNDECIDED
-        need4a = "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC if words[pa] != "nonergodic")
+        need4a = "; ".join(f"{m.label(pa)}: " + (f"{res[pa].get('verdict')}" if words[pa] != "ergodic" else
+                                                 f"consistent, but a gap up to {bounds[pa]:.2g} sd is allowed "
+                                                 f"(to fail the claim: bounded below {PAPER_DETECTABLE_SD:.2g} sd, "
+                                                 "the paper's detectable gap)")
+                           for pa in NONERGODIC if words[pa] != "nonergodic")
     out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in NONERGODIC), v4a, need4a))
     v4b, ours4b, need4b = _gap_grows(res, m, use_rep) if None not in ws else (NOT_RUN, "", "")
@@ -268,14 +321,14 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     ws = [words[pa] for pa in ERGODIC]
     if None in ws:
         v4c, need4c = NOT_RUN, ""
-    elif all(w == "ergodic" and powered[pa] for pa, w in zip(ERGODIC, ws)):
+    elif all(w == "ergodic" and bounded[pa] for pa, w in zip(ERGODIC, ws)):
         v4c, need4c = HOLDS, ""
     elif any(w == "nonergodic" for w in ws):
         v4c, need4c = FAILS, ""
     else:
         v4c = UNDECIDED
-        need4c = (f"power: a detectable spread <= {tol:.2g} sd (the smallest nonergodic spread measured, or "
-                  f"{ERGODIC_TOLERANCE_SD:g} sd) at both amplitudes: more replicas or taps")
+        need4c = (f"power: the spread bounded below {tol:.2g} sd at both amplitudes (the paper's detectable gap "
+                  f"{PAPER_DETECTABLE_SD:.2g} sd, or the smallest nonergodic spread measured): more replicas or taps")
     out.append(Claim("4c", "consistent with ergodic at A = 7.9 and 8.0", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in ERGODIC), v4c, need4c))
 
@@ -341,6 +394,10 @@ def _gap_grows(res: dict, m, use_rep: bool) -> tuple[str, str, str]:
         d = lo["between_fraction"] - hi["between_fraction"]
         room = (lo["between_fraction"] - lo["between_low"]) + (hi["between_high"] - hi["between_fraction"])
         pair = f"{m.label(pa)} > {m.label(pb)}"
+        if d > 0 and not lo["between_low"] > 0:
+            need.append(f"{pair}: the spread at {m.label(pa)} is not itself detected (its interval reaches 0), "
+                        "so no size is projected")
+            continue
         # the intervals' half-widths fall as 1 / sqrt(replicas) at fixed taps
         need.append(f"{pair}: ~{math.ceil(n * (room / d) ** 2 - 1e-9)} replicas if the spreads stay as measured"
                     if d > 0 and n else f"{pair}: not ordered so as measured ({lo['between_fraction']:.2g} against "

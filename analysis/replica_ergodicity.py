@@ -89,11 +89,22 @@ class ReplicaErgodicity:
     detectable_fraction: float  # the smallest such fraction seen with 80 % probability
     between_low: float         # the spread's INTERVAL confidence interval (ensemble sd)
     between_high: float
+    within_fraction: float     # sqrt(MS_within) / ensemble sd: with F, R and b, any other interval
     ensemble_sd: float
     verdict: str
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def spread_bound(f: float, replicas: int, batches: int, within_fraction: float, q: float) -> float:
+    """The spread sigma_r (ensemble sd) at which the observed F is the q-quantile of its law
+    F / (1 + b theta) ~ F(R - 1, R (b - 1)), clipped at 0: q = 0.975 gives the 95 % interval's
+    lower end, q = 0.025 its upper end, q = 0.05 / k a one-sided upper bound at 1 - 0.05 / k
+    (Scheffe 1959, sec. 7.2; MS_within as sigma_batch^2)."""
+    d1, d2 = replicas - 1, replicas * (batches - 1)
+    theta = (f / stats.f.ppf(q, d1, d2) - 1.0) / batches
+    return math.sqrt(max(0.0, theta)) * within_fraction
 
 
 def pooled_tau(series: np.ndarray) -> float:
@@ -126,7 +137,7 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
     if b < MIN_BATCHES:
         need = int(math.ceil(MIN_BATCHES * BATCH_TAUS * tau))
         return ReplicaErgodicity(r_count, taps, burn_in, tau, b, 0, math.nan, math.nan, math.nan, math.nan,
-                                 alpha, math.nan, math.nan, math.nan, math.nan, sd, f"cannot tell: {taps} taps after burn-in are "
+                                 alpha, math.nan, math.nan, math.nan, math.nan, math.nan, sd, f"cannot tell: {taps} taps after burn-in are "
                                  f"{taps / tau:.0f} autocorrelation times (tau_int = {tau:.1f}); "
                                  f"the test needs {need} taps ({MIN_BATCHES} batches of {BATCH_TAUS:g} tau_int)")
     m = taps // b
@@ -150,8 +161,9 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
     lam = stats.f.ppf(1 - alpha, d1, d2) / stats.f.ppf(1 - power, d1, d2)
     detectable = math.sqrt((lam - 1.0) * ms_within / b) / sd
     between = math.sqrt(max(0.0, (ms_between - ms_within) / b)) / sd
-    low, high = (math.sqrt(max(0.0, (f / stats.f.ppf(q, d1, d2) - 1.0) / b) * ms_within) / sd
-                 for q in (0.5 + INTERVAL / 2, 0.5 - INTERVAL / 2))
+    within = math.sqrt(ms_within) / sd
+    low = spread_bound(f, r_count, b, within, 0.5 + INTERVAL / 2)
+    high = spread_bound(f, r_count, b, within, 0.5 - INTERVAL / 2)
     if p_drift < alpha:
         verdict = (f"cannot tell: the replicas still drift within the {b * m} taps tested (drift F = "
                    f"{f_drift:.2f}, p = {p_drift:.2g}): a longer burn-in or more taps")
@@ -162,4 +174,4 @@ def replica_ergodicity(volumes, *, burn_in: int, alpha: float = ALPHA, power: fl
         verdict = (f"consistent with ergodic (p = {p:.2g}): could detect replica averages spread by "
                    f">= {detectable:.2f} ensemble sd")
     return ReplicaErgodicity(r_count, taps, burn_in, tau, b, m, f, p, f_drift, p_drift, alpha, between,
-                             detectable, low, high, sd, verdict)
+                             detectable, low, high, within, sd, verdict)

@@ -24,7 +24,7 @@ EDWARDS_BINS = 4
 EDWARDS_CURVATURE_REPLICAS = (5000, 10000)
 
 
-def _replicas_for(eps_target: float, eps_now: float, n_now: int) -> int:
+def replicas_for_eps(eps_target: float, eps_now: float, n_now: int) -> int:
     """Replicas (per ensemble, n1 = n2) at which eps* falls to eps_target: eps* ~ c sqrt(2 / n)."""
     c = eps_now * math.sqrt(n_now / 2.0)
     return int(math.ceil(2.0 * (c / eps_target) ** 2))
@@ -39,7 +39,7 @@ def run_scope(summary: dict) -> list[dict]:
         n = min(int(c["n_replicas"]) for c in conv.values())
         never_moved = [a for a, c in conv.items() if c.get("I") == 0]
         fine = eps <= RESOLVED_EPS
-        need, need_paper = _replicas_for(RESOLVED_EPS, eps, n), _replicas_for(PAPER_EPS, eps, n)
+        need, need_paper = replicas_for_eps(RESOLVED_EPS, eps, n), replicas_for_eps(PAPER_EPS, eps, n)
         if fine and not never_moved:
             f1 = f"the histograms change from rho_0 by more than eps* = {eps:.2g} ({n} replicas) before they converge"
         elif fine:

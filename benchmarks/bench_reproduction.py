@@ -38,14 +38,15 @@ LOG, PARTS = _run.LOG, _run.PARTS
 
 
 def measured(part: str, log: list[dict]) -> dict:
-    scene, store, projected = PARTS[part]
+    scene, store, projected, planned = PARTS[part]
     path = ROOT / store
-    row = {"scene": scene, "store": store, "projected_core_hours": projected}
+    row = {"scene": scene, "store": store, "projected_core_hours": projected, "replicas_planned": planned}
     if not path.exists():
         return {**row, "units": 0}
     r = open_results(path)
     prog = ensemble_progress(r)
-    units, total_units, taps, events = prog["units"], prog["units_total"], prog["taps"], prog["events"]
+    units, taps, events = prog["units"], prog["taps"], prog["events"]
+    total_units = len(r.amplitudes) * min(planned, r.replicas)     # the planned units, not the scene's all
     # the runs of this store (a store recreated with --force is another: its creation time differs)
     runs = [x for x in log if x["part"] == part and x["after"].get("created") == prog["created"]]
     logged_units = sum(x["after"]["units"] - x["before"]["units"] for x in runs)
@@ -53,7 +54,8 @@ def measured(part: str, log: list[dict]) -> dict:
     cpu_s = sum(x["cpu_seconds"] for x in runs)
     rate = logged_taps / cpu_s if cpu_s > 0 and logged_taps > 0 else math.nan
     per_unit = cpu_s / logged_units if logged_units else math.nan
-    return {**row, "units": units, "units_total": total_units, "taps": taps, "events": events,
+    return {**row, "units": units, "units_planned": total_units, "units_in_scene": prog["units_total"],
+            "taps": taps, "events": events,
             "logged_runs": len(runs), "interrupted_runs": sum(x["returncode"] != 0 for x in runs),
             "logged_units": logged_units, "logged_cpu_seconds": cpu_s,
             "unlogged_units": units - logged_units,

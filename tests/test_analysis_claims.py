@@ -19,18 +19,20 @@ def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinea
     amps = [factor * a for a in PAPER]
     conv = {repr(float(factor * a)): {
         "converged": True, "verdict": "converged", "I": I[a], "I_se": i_se, "first_k1_below": 3,
-        "invariant_tap": 240, "n_replicas": 200, "mean_volume": 800 + volume_slope * a, "mean_volume_se": 0.1}
+        "invariant_tap": 240, "n_replicas": 200, "eps_star": 0.05, "mean_volume": 800 + volume_slope * a, "mean_volume_se": 0.1}
         for a in PAPER}
     rep = {}
     for a, s in zip((4.5, 6.5, 7.5), rep_spread):
         rep[repr(float(factor * a))] = {"verdict": f"replica averages disagree (F = 9, p = 1e-9): their spread "
                                                    f"is {s} ensemble sd over 200 taps", "between_fraction": s,
-                                        "detectable_fraction": 0.08, "replicas": 200,
+                                        "detectable_fraction": 0.08, "replicas": 200, "batches": 10,
+                                        "f_statistic": 9.0, "within_fraction": 0.3,
                                         "between_low": s - spread_halfwidth, "between_high": s + spread_halfwidth}
     for a in (6.0, 7.9, 8.0):
         rep[repr(float(factor * a))] = {"verdict": "consistent with ergodic (p = 0.4): could detect replica "
                                                    "averages spread by >= 0.08 ensemble sd", "between_fraction": 0.01,
-                                        "detectable_fraction": 0.08}
+                                        "detectable_fraction": 0.08, "replicas": 200, "batches": 10,
+                                        "f_statistic": 1.0, "within_fraction": 0.3}
     edw = [{"amplitudes": [factor * 6.0, factor * 6.5], "verdict": edwards,
             "f_p_value": 1e-6 if edwards == "nonlinear" else 0.4,
             "tails": {"high_volume": {"fails": edwards == "nonlinear", "direction": "above the line", "z": 4.0}}},
@@ -63,7 +65,8 @@ def test_the_opposite_numbers_make_them_fail():
     s = _summary(volume_slope=-1.0, rep_spread=(0.3, 0.4, 0.5))
     s["convergence"][repr(8.0)]["I"] = 300                   # I keeps rising from 7.5 to 8
     s["replica_ergodicity"][repr(7.9)]["verdict"] = "replica averages disagree (F = 5, p = 1e-5): ..."
-    s["replica_ergodicity"][repr(4.5)]["verdict"] = "consistent with ergodic (p = 0.3): could detect ..."
+    s["replica_ergodicity"][repr(4.5)].update(verdict="consistent with ergodic (p = 0.3): could detect ...",
+                                              f_statistic=1.0)   # bounded below the paper's 0.16 sd
     for a in PAPER:                                          # I right after the k = 1 pass
         s["convergence"][repr(a)].update(I=5, I_se=0.5)
     s["convergence"][repr(8.0)].update(I=9, I_se=0.5)
@@ -85,13 +88,45 @@ def test_gap_growth_within_the_intervals_cannot_be_decided_and_says_what_would()
 
 def test_consistent_without_power_is_not_ergodic():
     s = _summary()
-    for a in (7.9, 8.0):                       # could only see spreads of 0.5 sd; the nonergodic ones are 0.3-0.5
-        s["replica_ergodicity"][repr(a)]["detectable_fraction"] = 0.5
+    for a in (7.9, 8.0):     # noisy batches: F = 1 allows spreads up to ~0.46 sd, above the 0.16 sd bar
+        s["replica_ergodicity"][repr(a)]["within_fraction"] = 3.0
     cl = {c.id: c for c in judge(s, _ensembles())}
     assert cl["4c"].verdict == UNDECIDED and "power" in cl["4c"].to_decide
-    s["replica_ergodicity"][repr(4.5)]["verdict"] = "consistent with ergodic (p = 0.3): ..."
-    s["replica_ergodicity"][repr(4.5)]["detectable_fraction"] = 0.9     # a weak non-rejection
-    assert {c.id: c.verdict for c in judge(s, _ensembles())}["4a"] == UNDECIDED
+    s["replica_ergodicity"][repr(4.5)].update(verdict="consistent with ergodic (p = 0.3): ...", f_statistic=1.0,
+                                              within_fraction=3.0)     # a weak non-rejection
+    c4a = {c.id: c for c in judge(s, _ensembles())}["4a"]
+    assert c4a.verdict == UNDECIDED and "a gap up to" in c4a.to_decide
+    # the same non-rejection with quiet batches bounds the gap below what the paper saw: fails
+    s["replica_ergodicity"][repr(4.5)]["within_fraction"] = 0.3
+    assert {c.id: c.verdict for c in judge(s, _ensembles())}["4a"] == FAILS
+
+
+def test_an_early_equilibrium_step_at_a_coarse_resolution_cannot_fail_claim_2():
+    s = _summary()
+    for a in PAPER:                                          # I right after the k = 1 pass
+        s["convergence"][repr(a)].update(I=5, I_se=0.0, eps_star=0.3)
+    c = {c.id: c for c in judge(s, _ensembles())}
+    assert c["2"].verdict == UNDECIDED and "cannot see the paper's slow relaxation" in c["2"].to_decide
+    assert c["3b"].verdict == UNDECIDED and "eps* <=" in c["3b"].to_decide
+    for a in PAPER:
+        s["convergence"][repr(a)]["eps_star"] = 0.05
+    assert {c.id: c.verdict for c in judge(s, _ensembles())}["2"] == FAILS
+
+
+def test_unequal_replica_counts_leave_claim_3b_undecided():
+    s = _summary()
+    s["convergence"][repr(8.0)]["n_replicas"] = 150
+    c = {c.id: c for c in judge(s, _ensembles())}["3b"]
+    assert c.verdict == UNDECIDED and "same replica count" in c.to_decide
+
+
+def test_claim_3a_is_the_weighted_slope_of_the_mean_volume():
+    s = _summary(volume_slope=0.05)                          # 0.05 per unit A, errors 0.1 each
+    c = {c.id: c for c in judge(s, _ensembles())}["3a"]
+    amps = np.array(PAPER)
+    slope_se = 0.1 / np.sqrt(np.sum((amps - amps.mean()) ** 2))
+    assert f"d<V>/dA = " in c.ours and c.verdict == (HOLDS if 0.05 > 1.96 * slope_se else UNDECIDED)
+    assert c.verdict == UNDECIDED and "replicas per amplitude" in c.to_decide
 
 
 def test_wide_errors_cannot_decide_and_say_what_would():

@@ -1,6 +1,6 @@
 """The verdicts table of studies/reproduction/README.md, from the committed stores and reports.
 
-    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250
+    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force
     python studies/reproduction/claims.py            # writes claims-n250.md/.json, updates README
 
 Each store's claims are judged by analysis.claims on its report's summary.json and its
@@ -28,7 +28,7 @@ def main() -> None:
             blocks.append(f"**{name}**: no store or report yet.")
             continue
         s = json.loads(summary.read_text())
-        data = load_volumes(store)
+        data = load_volumes(store, measure=s.get("measure", "volume"))   # the measure the report judged
         claims = judge(s, data.ensembles, amplitude_factor=factor)
         table = claims_markdown(claims)
         (HERE / f"claims-{name}.md").write_text(table + "\n")

@@ -10,11 +10,17 @@ their CPU is logged with the run (so a rate from interrupted runs is low by up t
 per run per worker). The line is written either way, also when the store cannot be read.
 ``benchmarks/bench_reproduction.py`` reads these lines beside the stores for the study's
 measured taps per CPU second.
+
+``--replicas R`` (default: the part's planned count, below) ends the run once replicas
+0..R-1 are complete at every amplitude: the store is read every ``POLL`` seconds and tapsuite
+is stopped as by a SIGTERM (at most one unit per worker beyond them is lost in flight). The
+N = 250 part stops at 80 of its scene's 96 replicas (README, "Design").
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import signal
 import subprocess
@@ -28,10 +34,11 @@ from analysis.store import open_results
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 LOG = HERE / "logs" / "runs.jsonl"
-#: The study's parts: (scene, store, the core-hours projected when the study was sized:
-#: README.md, docs/performance-ensemble.md), paths relative to the repository root.
-PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 17.0),
-         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.7)}
+#: The study's parts: (scene, store, the core-hours projected when the study was sized, the
+#: replicas to run: README.md, docs/performance-ensemble.md), paths relative to the repository root.
+PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 16.7, 80),
+         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.3, 12)}
+POLL = 60.0
 
 
 def store_state(path: Path) -> dict:
@@ -47,13 +54,33 @@ def store_state(path: Path) -> dict:
     return ensemble_progress(r)
 
 
+def first_replicas_done(path: Path, replicas: int) -> bool:
+    """Whether replicas 0..replicas-1 are complete at every amplitude of the store (False while
+    it cannot be read, e.g. mid-write)."""
+    try:
+        r = open_results(path)
+        return all(bool(r.completed(a)[:replicas].all()) for a in r.amplitudes)
+    except Exception:  # noqa: BLE001 - a store being written may be unreadable for a moment
+        return False
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("part", choices=sorted(PARTS), help="which store to continue")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--replicas", type=int, default=None,
+                    help="stop once replicas 0..R-1 are complete at every amplitude (default: the part's plan)")
     args = ap.parse_args(argv)
-    scene, store, _ = PARTS[args.part]
+    scene, store, _, planned = PARTS[args.part]
+    target = planned if args.replicas is None else args.replicas
+    if target < 1:
+        ap.error(f"--replicas must be >= 1, got {target}")
+    os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # read the store while tapsuite writes it
     before = store_state(ROOT / store)
+    if first_replicas_done(ROOT / store, target):
+        print(f"run.py: replicas 0-{target - 1} are complete at every amplitude of {store}: nothing to run",
+              file=sys.stderr)
+        return 0
     cmd = [str(Path(sys.executable).with_name("tapsuite")), "run", "edmd", scene, "-o", store,
            "--workers", str(args.workers), "--resume"]
     proc = None
@@ -68,12 +95,21 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, lambda *_: None)
     start = time.time()
     proc = subprocess.Popen(cmd, cwd=ROOT)
-    rc = proc.wait()
+    while True:
+        try:
+            rc = proc.wait(timeout=POLL)
+            break
+        except subprocess.TimeoutExpired:
+            if first_replicas_done(ROOT / store, target):
+                proc.send_signal(signal.SIGTERM)     # the planned replicas are in: stop here
+                rc = proc.wait()
+                break
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     after = store_state(ROOT / store)
     line = {"part": args.part, "scene": scene, "store": store, "start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start)),
             "wall_seconds": round(time.time() - start, 1), "cpu_seconds": round(usage.ru_utime + usage.ru_stime, 2),
-            "workers": args.workers, "returncode": rc, "before": before, "after": after}
+            "workers": args.workers, "replicas_planned": target, "returncode": rc, "before": before,
+            "after": after}
     LOG.parent.mkdir(parents=True, exist_ok=True)
     with LOG.open("a") as f:
         f.write(json.dumps(line) + "\n")
