@@ -9,6 +9,14 @@ verdict, and, when the data cannot decide, what size would. Verdict words:
 * **fails**: the data show the opposite, or its absence where the test had the power to see it;
 * **cannot be decided at this size**: neither; ``to_decide`` says what would decide it.
 
+What keeps a verdict from outrunning its power: claim 4a fails, and 4c holds, only where the
+replicas' spread is bounded (its upper bound at 1 - 0.05 / k over the k amplitudes of the
+claim) below the gap the paper's own test could see (PAPER_DETECTABLE_SD); claims 2 and 3b
+never fail on an equilibrium step found at a KS resolution coarser than I_RESOLVED_EPS, 3b
+compares only equal replica counts, and I's error is floored at one tap; claim 3a is the
+weighted least-squares slope of <V>(A) (Spearman beside it: with six amplitudes one
+neighbour swap already misses p = 0.01); 4b orders spreads only by non-overlapping intervals.
+
 A run at another bed size maps the paper's amplitudes onto its own by a factor
 (``amplitude_factor``: the reproduction's N = 250 uses A' = 0.80 A, studies/reproduction);
 an amplitude the run does not have makes its claims "not run".
