@@ -30,7 +30,7 @@ import numpy as np
 
 from analysis.exact import spearman_exact
 from analysis.replica_ergodicity import spread_bound
-from analysis.scope import EDWARDS_CURVATURE_REPLICAS, PAPER_EPS, replicas_for_eps
+from analysis.scope import EDWARDS_CURVATURE_REPLICAS, PAPER_EPS, RESOLVED_EPS, replicas_for_eps
 
 HOLDS, FAILS, UNDECIDED, NOT_RUN = "holds", "fails", "cannot be decided at this size", "not run"
 #: The paper's amplitudes of each claim.
@@ -136,10 +136,16 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     else:
         c = conv[_key(a)]
         ratio, se, n = narrowing(ensembles[a], int(c["invariant_tap"]))
+        eps1 = float(c.get("eps_star", math.nan))
         ours = (f"sd(invariant) / sd(rho_0) = {_fmt(ratio, se)} ({n} replicas, tap {c['invariant_tap']}); "
-                f"invariant: {c['verdict'] or ('converged' if c['converged'] else 'never converges')}")
-        if ratio + Z * se < 1 and c["converged"]:
+                f"invariant: {c['verdict'] or ('converged' if c['converged'] else 'never converges')} "
+                f"at eps* = {eps1:.2g}")
+        # the invariant shape counts only where KS resolves the histograms' coarse features
+        if ratio + Z * se < 1 and c["converged"] and eps1 <= RESOLVED_EPS:
             v, need = HOLDS, ""
+        elif ratio + Z * se < 1 and c["converged"]:
+            v, need = UNDECIDED, (f"narrowed, but the invariant shape is seen only at eps* = {eps1:.2g}: "
+                                  f"~{replicas_for_eps(RESOLVED_EPS, eps1, n)} replicas resolve {RESOLVED_EPS:g}")
         elif ratio - Z * se > 1 or c["verdict"] == "never converges":
             v, need = FAILS, ""
         else:

@@ -161,3 +161,10 @@ def test_a_real_summary_is_judged_and_tabulated():
     assert all(c.verdict in (HOLDS, FAILS, UNDECIDED, NOT_RUN) for c in claims)
     md = claims_markdown(claims)
     assert md.count("\n") == len(claims) + 1 and "**" in md
+
+
+def test_an_invariant_shape_seen_only_coarsely_does_not_make_claim_1_hold():
+    s = _summary()
+    s["convergence"][repr(6.0)]["eps_star"] = 0.3
+    c = judge(s, _ensembles())[0]
+    assert c.verdict == UNDECIDED and "seen only at eps* = 0.3" in c.to_decide
