@@ -91,18 +91,25 @@ def _store(path, engine, tc, volumes, seeds, done=None, **table):
     return path
 
 
-def test_compare_reports_the_series_and_its_limit(tmp_path):
-    # DEM packings that approach the reference's linearly in t_c (phi lower by 1.5 t_c, 0.015
-    # at t_c = 1e-2): the extrapolated paired difference must come out ~0 within its error,
-    # far closer than the softest t_c's, with a straight line and the verdict holding
-    rng = np.random.default_rng(8)
+def _linear_series(tmp_path, seed, *, offset=0.0, noise=1e-4):
+    """EDMD and a LAMMPS series on 12 shared seeds at A = 4.5, 6, 8 whose phi lies 1.5 t_c
+    below the reference's (0.015 at t_c = 1e-2), plus ``offset``, plus noise."""
+    rng = np.random.default_rng(seed)
     seeds = np.arange(12, dtype=np.uint64)
     nv = 30 * math.pi / 6
     base = {a: 40.0 + a + rng.normal(0, 0.5, (12, 5)) for a in (4.5, 6.0, 8.0)}
     ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
     dem = [_store(tmp_path / f"lammps-{tc:g}.h5", "lammps", tc,
-                  {a: nv / (nv / v - 1.5 * tc + rng.normal(0, 1e-4, v.shape)) for a, v in base.items()}, seeds)
-           for tc in TCS]
+                  {a: nv / (nv / v - 1.5 * tc + offset + rng.normal(0, noise, v.shape)) for a, v in base.items()},
+                  seeds) for tc in TCS]
+    return ref, dem
+
+
+def test_compare_reports_the_series_and_its_limit(tmp_path):
+    # DEM packings that approach the reference's linearly in t_c: the extrapolated paired
+    # difference must come out ~0 within its error, far closer than the softest t_c's, with a
+    # straight line and the verdict holding
+    ref, dem = _linear_series(tmp_path, 8)
     series = contact_time_series(ref, dem, tail=2)
     assert len(series) == 1
     s = series[0]
@@ -286,14 +293,7 @@ def test_fewer_than_ten_pairs_give_a_provisional_row_and_no_verdict(tmp_path):
 def test_the_pooled_series_is_the_per_pair_mean_over_the_amplitudes(tmp_path):
     # pooling is linear: the per-pair mean over A extrapolated must equal the mean over A of
     # each amplitude's extrapolation (same pairs), and its error comes from the per-pair spread
-    rng = np.random.default_rng(9)
-    seeds = np.arange(12, dtype=np.uint64)
-    nv = 30 * math.pi / 6
-    base = {a: 40.0 + a + rng.normal(0, 0.5, (12, 5)) for a in (4.5, 6.0, 8.0)}
-    ref = _store(tmp_path / "edmd.h5", "edmd", None, base, seeds)
-    dem = [_store(tmp_path / f"lammps-{tc:g}.h5", "lammps", tc,
-                  {a: nv / (nv / v - 1.5 * tc + 0.002 + rng.normal(0, 1e-3, v.shape)) for a, v in base.items()},
-                  seeds) for tc in TCS]
+    ref, dem = _linear_series(tmp_path, 9, offset=0.002, noise=1e-3)
     s = contact_time_series(ref, dem, tail=2)[0]
     for meas in ("volume", "bulk_volume"):
         p, rows = s["pooled"][meas], [r for r in s["rows"] if r["measure"] == meas]
