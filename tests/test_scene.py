@@ -144,6 +144,8 @@ def test_load_names_the_file(tmp_path):
         ("[tapping]", "[settling]\nrule = \"wait\"\n[tapping]", r"\[settling\] rule = \"wait\": must be one of \"converged\", \"sleep\", \"fixed\""),
         ("[tapping]", "[settling]\ntolerance = -0.1\nwindow = 1.0\n[tapping]", r"\[settling\] tolerance = -0.1: must be > 0"),
         ("[tapping]", "[settling]\nwindow = 40.0\n[tapping]", r"\[settling\] window = 40 is longer than \[tapping\] interval = 25"),
+        ("[tapping]", "[preparation]\nsettle_time = 10.0\n[settling]\nwindow = 20.0\n[tapping]",
+         r"\[settling\] window = 20 is longer than \[preparation\] settle_time = 10"),
         ("[tapping]", "[settling]\nwindow = 2.5\ncheck_every = 1.0\n[tapping]", r"\[settling\] converged rule window = 2.5 must be a whole number of check_every"),
         ("[tapping]", "[settling]\nrule = \"sleep\"\nsleep_speed = -0.1\n[tapping]", r"\[settling\] sleep_speed = -0.1: must be > 0"),
         ("[tapping]", "[settling]\nrule = \"sleep\"\nsupport_gap = 0.5\n[tapping]", r"\[settling\] sleep rule gap must be in \(0, 0.1\]"),
