@@ -720,8 +720,10 @@ def comparison_view(res: dict, figs: dict) -> dict:
                            f"{lb} (B)": {k: v for k, v in res["b"].items() if k != "scene_text"}},
                           context="comparison", corner="", caption="Results files", id="files-table",
                           order=("label", "engine", "engine_version", "replicas", "taps", "path"))
-    settings = kv_table({k: res[k] for k in ("n_particles", "amplitudes", "tail_taps", "taps_compared",
-                                             "paired", "paired_replicas", "alpha")},
+    beds = {True: "yes", False: "no: the pairs share seeds, not beds", None: "no pair complete in both yet"}
+    settings = kv_table({**{k: res[k] for k in ("n_particles", "amplitudes", "tail_taps", "taps_compared",
+                                                "paired", "paired_replicas", "alpha")},
+                         "same_beds": beds[res.get("same_beds")]},
                         context="comparison", caption="What is compared", id="settings-table")
     spearman = Table(["measure", label("rho"), label("p")],
                      [[Cell(label(m, "measure"), "key"), Cell(format_value(sp["rho"]), "num"),
