@@ -175,9 +175,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
                 verdicts.append(HOLDS)
             elif i + Z * ise < bar and eps <= I_RESOLVED_EPS:
                 verdicts.append(FAILS)
-            elif i + Z * ise < bar:
+            elif eps > I_RESOLVED_EPS:       # early or not, a coarse I cannot show the paper's relaxation
                 verdicts.append(UNDECIDED)
-                needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} is early, but at eps* = {eps:.2g} the test cannot "
+                needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} at eps* = {eps:.2g}: the test cannot "
                              f"see the paper's slow relaxation (eps* <= {I_RESOLVED_EPS:.3g}: ~"
                              f"{replicas_for_eps(I_RESOLVED_EPS, eps, int(c['n_replicas']))} replicas)")
             else:
