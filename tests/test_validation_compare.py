@@ -344,6 +344,13 @@ def test_compare_takes_any_number_of_stores_the_first_against_each_other(tmp_pat
     assert doc["comparisons"][0]["verdicts"]["fails"] < doc["comparisons"][1]["verdicts"]["fails"]
     md = (out / "comparisons.md").read_text()
     assert "[1-lammps](1-lammps/comparison.md)" in md and "liggghts" in md and "Δφ / φ" in md
+    # the paired table: each file's paired difference per amplitude and pooled pair by pair,
+    # the same numbers as the pair's own report
+    assert "Paired Δφ / φ from V" in md and "| pooled, pair by pair |" in md and "same seeds, other beds" in md
+    pair = json.loads((out / "1-lammps" / "comparison.json").read_text())
+    r = next(x for x in pair["rows"] if x["measure"] == "volume" and x["amplitude"] == 1.0)
+    cell = f"{100 * r['paired_phi_difference'] / r['mean_phi_a']:+.2f} ± {100 * r['paired_phi_difference_se'] / r['mean_phi_a']:.2f} %"
+    assert cell in md
     # every file is checked before any work
     rc = main(["compare", str(a), str(b), str(tmp_path / "none.h5"), "-o", str(tmp_path / "bad")])
     assert rc == 2 and "results file C" in capsys.readouterr().err and not (tmp_path / "bad").exists()

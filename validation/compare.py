@@ -799,6 +799,37 @@ def write_comparison(a, b, outdir, *, tail: int | None = None, alpha: float = 0.
     return res
 
 
+def _paired_lines(pairs, m) -> list[str]:
+    """Markdown: per amplitude each file's paired Δφ / φ against the reference (mean ± s.e. over
+    the pairs, %), its distance in standard errors and the pairs, then the pooled row (each
+    pair's mean over the amplitudes); empty when no file shares seeds with the reference."""
+    if not any(r.get("paired_n") for c in pairs for r in c["rows"] if r["measure"] == m):
+        return []
+
+    def pct(d, se, phi, n):
+        if not n or d is None or se is None or not (math.isfinite(d) and math.isfinite(se)):
+            return "—"
+        sig = f", {abs(d) / se:.1f}σ" if se > 0 else ""
+        return f"{100 * d / phi:+.2f} ± {100 * se / phi:.2f} %{sig} ({n})"
+
+    def beds(c):
+        return {True: "same beds", False: "same seeds, other beds", None: "same seeds"}[c.get("same_beds")]
+    out = ["", f"Paired Δφ / φ from {_MEASURE_WORD[m]} (mean ± s.e. over the pairs, its σ, the pairs):", "",
+           "| A | " + " | ".join(f"{c['label']} ({c['folder']}, {beds(c)})" for c in pairs) + " |",
+           "|---|" + "---|" * len(pairs)]
+    amps = sorted({r["amplitude"] for c in pairs for r in c["rows"] if r["measure"] == m})
+    for a in amps:
+        rows = [next((r for r in c["rows"] if r["measure"] == m and r["amplitude"] == a), None) for c in pairs]
+        out.append(f"| {format_value(a)} | " + " | ".join(
+            pct(r["paired_phi_difference"], r["paired_phi_difference_se"], r["mean_phi_a"], r["paired_n"])
+            if r else "—" for r in rows) + " |")
+    pooled = [c["pooled"].get(m) for c in pairs]
+    if any(pooled):
+        out.append("| pooled, pair by pair | " + " | ".join(
+            pct(p["difference"], p["se"], p["phi"], p["n"]) if p else "—" for p in pooled) + " |")
+    return out
+
+
 def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 0.01,
                       allow_different: bool = False) -> dict:
     """Compare the first store of ``paths`` (the reference) with each of the others.
@@ -833,8 +864,11 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
                       "engine_version": res["b"]["engine_version"], "label": res["b"]["label"],
                       "verdicts": counts, "failed_claims": [v["claim"] for v in res["verdicts"]
                                                             if (v.get("status") or "") == "fails"],
-                      "rows": [{k2: r[k2] for k2 in ("amplitude", "measure", "mean_phi_a", "se_phi_a", "mean_phi_b",
-                                                     "se_phi_b", "relative_difference_phi", "phi_difference_sigma")}
+                      "same_beds": res.get("same_beds"), "pooled": res.get("pooled") or {},
+                      "rows": [{k2: r.get(k2) for k2 in ("amplitude", "measure", "mean_phi_a", "se_phi_a", "mean_phi_b",
+                                                         "se_phi_b", "relative_difference_phi", "phi_difference_sigma",
+                                                         "paired_n", "paired_phi_difference",
+                                                         "paired_phi_difference_se")}
                                for r in res["rows"]]})
     ref = res["a"]
     summary = {"reference": {"path": str(paths[0]), "engine": ref["engine"], "engine_version": ref["engine_version"]},
@@ -860,6 +894,7 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
                      f"{format_value(r['phi_difference_sigma'])}" if r else "—" for r in rows]
             lines.append(f"| {format_value(a)} | {format_value(first['mean_phi_a'], first['se_phi_a'])} | "
                          + " | ".join(cells) + " |")
+        lines += _paired_lines(pairs, m)
     series = contact_time_series(paths[0], paths[1:], tail=tail)
     if series:
         import matplotlib.pyplot as plt
