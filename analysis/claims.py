@@ -11,9 +11,10 @@ verdict, and, when the data cannot decide, what size would. Verdict words:
 
 What keeps a verdict from outrunning its power: claim 4a fails, and 4c holds, only where the
 replicas' spread is bounded (its upper bound at 1 - 0.05 / k over the k amplitudes of the
-claim) below the gap the paper's own test could see (PAPER_DETECTABLE_SD); claims 2 and 3b
-never fail on an equilibrium step found at a KS resolution coarser than I_RESOLVED_EPS, 3b
-compares only equal replica counts, and I's error is floored at one tap; claim 3a is the
+claim) below the spread at which the paper's own test would reject only 5 % of the time
+(PAPER_GAP_BAR_SD); claim 2 never fails, and 3b is never judged, on equilibrium steps found
+at a KS resolution coarser than I_RESOLVED_EPS; 3b compares only equal replica counts
+(`tapsuite analyze --common-replicas`), and I's error is floored at one tap; claim 3a is the
 weighted least-squares slope of <V>(A) (Spearman beside it: with six amplitudes one
 neighbour swap already misses p = 0.01); 4b orders spreads only by non-overlapping intervals.
 
@@ -27,10 +28,11 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy import stats
 
 from analysis.exact import spearman_exact
 from analysis.replica_ergodicity import spread_bound
-from analysis.scope import EDWARDS_CURVATURE_REPLICAS, PAPER_EPS, RESOLVED_EPS, replicas_for_eps
+from analysis.scope import EDWARDS_CURVATURE_REPLICAS, I_RESOLVED_EPS, RESOLVED_EPS, replicas_for_eps
 
 HOLDS, FAILS, UNDECIDED, NOT_RUN = "holds", "fails", "cannot be decided at this size", "not run"
 #: The paper's amplitudes of each claim.
@@ -44,18 +46,19 @@ BOOTSTRAP, SEED = 1000, 20120601
 #: Claim 2's "much later": I(A) at least this many times the first tap at which the k = 1
 #: criterion holds (the paper: the k = 1 test passes within a few taps, I(7.5) = 164).
 LATER_FACTOR = 3.0
-#: The smallest gap the paper's own Fig. 4 test could see, in ensemble sd: KS between ~1000
-#: uncorrelated trajectory values and ~2000 ensemble values rejects at 99 % above
-#: eps* = 1.63 sqrt(1/1000 + 1/2000) = 0.063, and a normal shifted by mu has KS distance
-#: 2 Phi(mu / 2) - 1 ~ mu / sqrt(2 pi), so mu ~ 0.16 sd. A replica spread bounded below it
-#: (the upper bound at 1 - 0.05 / k over the k amplitudes tested) is an absence the paper would
-#: have seen: claim 4a fails there, and claim 4c holds when both ergodic amplitudes are bounded
+#: The replica spread (ensemble sd) below which the paper's own Fig. 4 test would reject
+#: ergodicity only 5 % of the time: KS at 99 % (eps* = 1.63 sqrt(1/1000 + 1/2000) = 0.063)
+#: between ~1000 uncorrelated trajectory values, whose mean sits mu ~ N(0, sigma_r) off the
+#: ensemble's, and ~2000 ensemble values. Simulated (1500 ensembles per sigma_r, normal
+#: values; tests/test_analysis_claims.py checks it): rejection 0.009 at 0, 0.027 at 0.03,
+#: 0.078 at 0.05, 0.28 at 0.1, 0.45 at 0.158, so 5 % at ~0.04. A spread bounded below it (the
+#: upper bound at 1 - 0.05 / k over the k amplitudes of the claim) makes the paper's rejection
+#: a 5 % event: claim 4a fails there, and 4c holds when both ergodic amplitudes are bounded
 #: below it (or below the smallest spread measured at the nonergodic amplitudes, if smaller).
-PAPER_DETECTABLE_SD = 1.63 * math.sqrt(1 / 1000 + 1 / 2000) * math.sqrt(2 * math.pi)
-#: Claims 2 and 3b judge equilibrium steps; an I found at a KS resolution coarser than this
-#: (the scope's "resolved" level for Figs. 2-3, 1.5 x the paper's eps*) cannot show the paper's
-#: relaxation, so it can never make them fail. I's bootstrap error is floored at one tap.
-I_RESOLVED_EPS = 1.5 * PAPER_EPS
+PAPER_GAP_BAR_SD = 0.04
+#: Claims 2 and 3b judge equilibrium steps; one found at a KS resolution coarser than
+#: I_RESOLVED_EPS (analysis.scope) cannot show the paper's relaxation, so they are not judged
+#: there. I's bootstrap error is floored at one tap.
 I_SE_FLOOR = 1.0
 
 
@@ -136,7 +139,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     else:
         c = conv[_key(a)]
         ratio, se, n = narrowing(ensembles[a], int(c["invariant_tap"]))
-        eps1 = float(c.get("eps_star", math.nan))
+        eps1 = float(c["eps_star"]) if c.get("eps_star") is not None else math.nan
         ours = (f"sd(invariant) / sd(rho_0) = {_fmt(ratio, se)} ({n} replicas, tap {c['invariant_tap']}); "
                 f"invariant: {c['verdict'] or ('converged' if c['converged'] else 'never converges')} "
                 f"at eps* = {eps1:.2g}")
@@ -144,8 +147,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         if ratio + Z * se < 1 and c["converged"] and eps1 <= RESOLVED_EPS:
             v, need = HOLDS, ""
         elif ratio + Z * se < 1 and c["converged"]:
-            v, need = UNDECIDED, (f"narrowed, but the invariant shape is seen only at eps* = {eps1:.2g}: "
-                                  f"~{replicas_for_eps(RESOLVED_EPS, eps1, n)} replicas resolve {RESOLVED_EPS:g}")
+            v, need = UNDECIDED, (f"narrowed, but the invariant shape is seen only at eps* = {eps1:.2g}"
+                                  + (f": ~{replicas_for_eps(RESOLVED_EPS, eps1, n)} replicas resolve {RESOLVED_EPS:g}"
+                                     if math.isfinite(eps1) else ""))
         elif ratio - Z * se > 1 or c["verdict"] == "never converges":
             v, need = FAILS, ""
         else:
@@ -166,7 +170,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             continue
         c = conv[_key(a)]
         k1, i, ise = c.get("first_k1_below"), c.get("I"), c.get("I_se")
-        eps = float(c.get("eps_star", math.nan))
+        eps = float(c["eps_star"]) if c.get("eps_star") is not None else math.nan
         rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)} (eps* = {eps:.2g})")
         if c["converged"] and k1 is not None and ise is not None:
             ise = max(float(ise), I_SE_FLOOR)
@@ -175,11 +179,12 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
                 verdicts.append(HOLDS)
             elif i + Z * ise < bar and eps <= I_RESOLVED_EPS:
                 verdicts.append(FAILS)
-            elif eps > I_RESOLVED_EPS:       # early or not, a coarse I cannot show the paper's relaxation
+            elif not eps <= I_RESOLVED_EPS:   # early or not, a coarse I cannot show the paper's relaxation
                 verdicts.append(UNDECIDED)
+                more = (f": ~{replicas_for_eps(I_RESOLVED_EPS, eps, int(c['n_replicas']))} replicas"
+                        if math.isfinite(eps) else "")
                 needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} at eps* = {eps:.2g}: the test cannot "
-                             f"see the paper's slow relaxation (eps* <= {I_RESOLVED_EPS:.3g}: ~"
-                             f"{replicas_for_eps(I_RESOLVED_EPS, eps, int(c['n_replicas']))} replicas)")
+                             f"see the paper's slow relaxation (eps* <= {I_RESOLVED_EPS:.3g}{more})")
             else:
                 verdicts.append(UNDECIDED)
                 needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} against {LATER_FACTOR:g} x tap {k1}: a smaller "
@@ -208,14 +213,22 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         sxx = float(np.sum(w * (x - xm) ** 2))
         slope = float(np.sum(w * (x - xm) * y) / sxx)
         slope_se = 1.0 / math.sqrt(sxx)
+        z3 = Z
+        if len(amps) >= 3:
+            # scatter about the line beyond the errors widens the slope's error; and the weights
+            # come from a few replicas each: Student t with k - 2 degrees of freedom
+            icpt = float(np.sum(w * y) / np.sum(w)) - slope * xm
+            chi2 = float(np.sum(w * (y - icpt - slope * x) ** 2))
+            slope_se *= math.sqrt(max(1.0, chi2 / (len(amps) - 2)))
+            z3 = float(stats.t.ppf(0.975, len(amps) - 2))
         steps = [(vols[i + 1] - vols[i]) / math.hypot(ses[i], ses[i + 1]) for i in range(len(amps) - 1)]
         sp = spearman_exact(amps, vols) if len(amps) >= 3 else None
         ours = (f"d<V>/dA = {_fmt(slope, slope_se)} (weighted least squares, {len(amps)} amplitudes); "
                 + (f"Spearman rho = {sp.rho:.2f}, exact p = {sp.pvalue:.2g}; " if sp else "")
                 + f"neighbour steps in errors: {', '.join(f'{z:+.1f}' for z in steps)}")
-        if slope > Z * slope_se:
+        if slope > z3 * slope_se:
             v, need = HOLDS, ""
-        elif slope < -Z * slope_se:
+        elif slope < -z3 * slope_se:
             v, need = FAILS, ""
         else:
             v = UNDECIDED
@@ -245,10 +258,12 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     elif len(ns3b := {int(conv[_key(m(pa))]["n_replicas"]) for pa in (*I_RISE, I_FALL[1])}) > 1:
         # I depends on the replica count (eps* does): only the same n at every amplitude compares
         v, need = UNDECIDED, f"the same replica count at the three amplitudes (now {sorted(ns3b)})"
-    elif max(float(conv[_key(m(pa))].get("eps_star", math.nan)) for pa in (*I_RISE, I_FALL[1])) > I_RESOLVED_EPS:
-        eps3 = max(float(conv[_key(m(pa))]["eps_star"]) for pa in (*I_RISE, I_FALL[1]))
-        v, need = UNDECIDED, (f"I resolved at eps* <= {I_RESOLVED_EPS:.3g} (now {eps3:.2g}: ~"
-                              f"{replicas_for_eps(I_RESOLVED_EPS, eps3, min(ns3b))} replicas)")
+    elif not all((e := conv[_key(m(pa))].get("eps_star")) is not None and e <= I_RESOLVED_EPS
+                 for pa in (*I_RISE, I_FALL[1])):
+        eps3 = [conv[_key(m(pa))].get("eps_star") for pa in (*I_RISE, I_FALL[1])]
+        worst = max((float(e) for e in eps3 if e is not None and math.isfinite(e)), default=math.nan)
+        more = f": ~{replicas_for_eps(I_RESOLVED_EPS, worst, min(ns3b))} replicas" if math.isfinite(worst) else ""
+        v, need = UNDECIDED, f"I resolved at eps* <= {I_RESOLVED_EPS:.3g} (now {_fmt(worst)}{more})"
     else:
         up, down = rise[0] > Z * rise[1], fall[0] < -Z * fall[1]
         if up and down:
@@ -268,7 +283,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     # One source for all five amplitudes: the test across replicas when it ran at all of them,
     # else the trajectory test. A "consistent" verdict counts only where it bounds the gap: across
     # replicas, the spread's upper bound at 1 - 0.05 / k (k amplitudes tested together) below
-    # PAPER_DETECTABLE_SD (and below the smallest spread measured at the nonergodic amplitudes,
+    # PAPER_GAP_BAR_SD (and below the smallest spread measured at the nonergodic amplitudes,
     # for claim 4c); by trajectory, its detectable shift below the same.
     amps4 = NONERGODIC + ERGODIC
     mapped = {pa: m(pa) for pa in amps4}
@@ -295,10 +310,10 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     words = {pa: word(e) if e else None for pa, e in res.items()}
     spreads = [res[pa].get("between_fraction") for pa in NONERGODIC
                if words[pa] == "nonergodic" and res[pa].get("between_fraction") is not None]
-    tol = min([PAPER_DETECTABLE_SD] + spreads)
+    tol = min([PAPER_GAP_BAR_SD] + spreads)
     bounds = {pa: (bound(e, len(NONERGODIC) if pa in NONERGODIC else len(ERGODIC)) if e else None)
               for pa, e in res.items()}
-    bounded = {pa: (b is not None and b < (PAPER_DETECTABLE_SD if pa in NONERGODIC else tol))
+    bounded = {pa: (b is not None and b < (PAPER_GAP_BAR_SD if pa in NONERGODIC else tol))
                for pa, b in bounds.items()}
 
     def txt(pa):
@@ -324,9 +339,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     else:
         v4a = UNDECIDED
         need4a = "; ".join(f"{m.label(pa)}: " + (f"{res[pa].get('verdict')}" if words[pa] != "ergodic" else
-                                                 f"consistent, but a gap up to {bounds[pa]:.2g} sd is allowed "
-                                                 f"(to fail the claim: bounded below {PAPER_DETECTABLE_SD:.2g} sd, "
-                                                 "the paper's detectable gap)")
+                                                 f"consistent, but a gap up to {_fmt(bounds[pa])} sd is allowed "
+                                                 f"(to fail the claim: bounded below {PAPER_GAP_BAR_SD:.2g} sd, "
+                                                 "where the paper's test would reject 5 % of the time)")
                            for pa in NONERGODIC if words[pa] != "nonergodic")
     out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in NONERGODIC), v4a, need4a))
@@ -341,8 +356,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         v4c, need4c = FAILS, ""
     else:
         v4c = UNDECIDED
-        need4c = (f"power: the spread bounded below {tol:.2g} sd at both amplitudes (the paper's detectable gap "
-                  f"{PAPER_DETECTABLE_SD:.2g} sd, or the smallest nonergodic spread measured): more replicas or taps")
+        need4c = (f"power: the spread bounded below {tol:.2g} sd at both amplitudes ({PAPER_GAP_BAR_SD:.2g} sd, "
+                  "where the paper's test would reject 5 % of the time, or the smallest nonergodic spread "
+                  "measured): more replicas or taps")
     out.append(Claim("4c", "consistent with ergodic at A = 7.9 and 8.0", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in ERGODIC), v4c, need4c))
 
@@ -389,6 +405,9 @@ def _gap_grows(res: dict, m, use_rep: bool) -> tuple[str, str, str]:
     if not use_rep:
         return UNDECIDED, "", "the trajectory test gives no error on its gap: the test across replicas would"
     e = [res[pa] for pa in NONERGODIC]
+    if any(str(x.get("verdict", "")).startswith("cannot tell") for x in e):   # a drift, or too few taps
+        return UNDECIDED, "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC), \
+            "the test across replicas at each of the three amplitudes (it said cannot tell at one at least)"
     if any(x.get("between_low") is None or not np.isfinite(x.get("between_low", math.nan)) for x in e):
         return UNDECIDED, "; ".join(f"{m.label(pa)}: {res[pa].get('verdict')}" for pa in NONERGODIC), \
             "a spread with its interval at each of the three amplitudes"

@@ -95,11 +95,13 @@ class VolumeData:
 
 
 def load_volumes(path, *, measure: str = "volume", trajectory_csv=None,
-                 n_particles: int | None = None) -> VolumeData:
+                 n_particles: int | None = None, common_replicas: bool = False) -> VolumeData:
     """Load an HDF5 results store, an ensemble CSV (+ optional trajectory CSV) or an NPZ.
 
     ``measure``: "volume" (the paper's V = Lx Ly (max z + 1/2)) or "bulk_volume".
     ``n_particles`` supplies N for CSV/NPZ data without it (phi is only reported when known).
+    ``common_replicas`` (HDF5 only): a replica incomplete at any amplitude reads as incomplete
+    (NaN) at all of them, so every amplitude is analysed on the same replicas.
     """
     if measure not in MEASURES:
         raise DataError(f"measure must be one of {MEASURES}, got {measure!r}")
@@ -109,8 +111,10 @@ def load_volumes(path, *, measure: str = "volume", trajectory_csv=None,
     suffix = p.suffix.lower()
     with open(p, "rb") as fh:
         magic = fh.read(8)
+    if common_replicas and magic != b"\x89HDF\r\n\x1a\n":
+        raise DataError(f"{p}: --common-replicas needs an HDF5 results file (it reads which replicas finished)")
     if magic == b"\x89HDF\r\n\x1a\n":
-        data = _load_store(p, measure)
+        data = _load_store(p, measure, common_replicas)
     elif suffix == ".npz" or magic[:2] == b"PK":
         data = _load_npz(p, measure)
     elif suffix in (".csv", ".txt"):
@@ -130,13 +134,21 @@ def load_volumes(path, *, measure: str = "volume", trajectory_csv=None,
     return data
 
 
-def _load_store(p: Path, measure: str) -> VolumeData:
+def _load_store(p: Path, measure: str, common_replicas: bool = False) -> VolumeData:
 
     try:
         r = open_results(p)
     except StoreError as exc:
         raise DataError(str(exc)) from None
     get = r.volumes if measure == "volume" else r.bulk_volumes
+    if common_replicas:
+        everywhere = np.logical_and.reduce([r.completed(a) for a in r.amplitudes])
+        read = get
+
+        def get(a):
+            v = np.array(read(a), dtype=np.float64)
+            v[~everywhere] = np.nan
+            return v
     ens = _LazyEnsembles(r.amplitudes, get)
     trajs = {}
     for a in r.trajectory_amplitudes:

@@ -18,6 +18,9 @@ import math
 #: paper's eps* with ~2000 replicas per amplitude is 0.05; 0.1 resolves its coarse features.
 RESOLVED_EPS = 0.1
 PAPER_EPS = 0.05
+#: The resolution at which the equilibrium step I(A) shows the paper's slow relaxation (Figs.
+#: 2-3 shown; claims 2 and 3b judged): 1.5 x the paper's eps*.
+I_RESOLVED_EPS = 1.5 * PAPER_EPS
 #: Fig. 5 needs this many bins of the overlap with min_count in both histograms (the Edwards test's rule).
 EDWARDS_BINS = 4
 #: Replicas per amplitude for the curvature of the log ratio to be detectable (method review).
@@ -55,8 +58,8 @@ def run_scope(summary: dict) -> list[dict]:
         i_err = [c for c in conv.values() if "I_se" in c and c.get("I_se") is not None]
         f2 = (f"I(A) = " + ", ".join(f"{c.get('I')}" for c in conv.values()) + f" taps at eps* = {eps:.2g}"
               + (" (bootstrap errors in the table)" if i_err else ""))
-        out.append({"figure": "Figs. 2-3 (KS distances, I(A) and <V>(A))", "shown": eps <= PAPER_EPS * 1.5,
-                    "finding": f2, "to_show": "" if eps <= PAPER_EPS * 1.5 else
+        out.append({"figure": "Figs. 2-3 (KS distances, I(A) and <V>(A))", "shown": eps <= I_RESOLVED_EPS,
+                    "finding": f2, "to_show": "" if eps <= I_RESOLVED_EPS else
                     f"the paper's eps* ~ {PAPER_EPS:g} needs about {need_paper} replicas per amplitude and "
                     ">= 250 taps, at >= 6 amplitudes"})
     erg = summary.get("ergodicity", {})

@@ -47,6 +47,7 @@ def measured(part: str, log: list[dict]) -> dict:
     prog = ensemble_progress(r)
     units, taps, events = prog["units"], prog["taps"], prog["events"]
     total_units = len(r.amplitudes) * min(planned, r.replicas)     # the planned units, not the scene's all
+    planned_done = sum(int(r.completed(a)[:planned].sum()) for a in r.amplitudes)
     # the runs of this store (a store recreated with --force is another: its creation time differs)
     runs = [x for x in log if x["part"] == part and x["after"].get("created") == prog["created"]]
     logged_units = sum(x["after"]["units"] - x["before"]["units"] for x in runs)
@@ -61,7 +62,7 @@ def measured(part: str, log: list[dict]) -> dict:
             "unlogged_units": units - logged_units,
             "taps_per_cpu_second": rate, "events_per_cpu_second": events / taps * rate if taps else math.nan,
             "core_hours_spent": cpu_s / 3600.0,
-            "core_hours_to_go": (total_units - units) * per_unit / 3600.0,
+            "core_hours_to_go": (total_units - planned_done) * per_unit / 3600.0,
             "core_hours_at_this_rate": total_units * per_unit / 3600.0}
 
 

@@ -199,6 +199,9 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--measure", choices=("volume", "bulk_volume"), default="volume",
                    help="the paper's V = Lx Ly (max z + 1/2), Lx Ly the floor area, or the bulk measure "
                         "Lx Ly 2<z> (HDF5 only)")
+    a.add_argument("--common-replicas", action="store_true",
+                   help="use only the replicas complete at every amplitude (HDF5 only), so that every "
+                        "amplitude's equilibrium step I(A) is found at the same n")
     a.add_argument("--trajectory-csv", default=None,
                    help="long trajectories for the ergodicity test (CSV: amplitude, tap, volume)")
     a.add_argument("--n-particles", type=int, default=None,
@@ -479,7 +482,7 @@ def _cmd_analyze(args, argv) -> int:
         # NPZ's trajectory_burn_in), so a partial trajectory shorter than it is skipped with a
         # note; only an explicit --burn-in beyond the data is an error
         data = load_volumes(args.results, measure=args.measure, trajectory_csv=args.trajectory_csv,
-                            n_particles=args.n_particles)
+                            n_particles=args.n_particles, common_replicas=args.common_replicas)
         pairs = _edwards_pairs(args.edwards_pairs, data.amplitudes)
         summary = write_report(data, work, burn_in=args.burn_in, K=args.K, alpha=args.alpha,
                                c_method=args.c_method, bins=args.bins, min_count=args.min_count,

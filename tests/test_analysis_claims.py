@@ -32,7 +32,7 @@ def _summary(factor=1.0, i_se=5.0, rep_spread=(0.5, 0.4, 0.3), edwards="nonlinea
         rep[repr(float(factor * a))] = {"verdict": "consistent with ergodic (p = 0.4): could detect replica "
                                                    "averages spread by >= 0.08 ensemble sd", "between_fraction": 0.01,
                                         "detectable_fraction": 0.08, "replicas": 200, "batches": 10,
-                                        "f_statistic": 1.0, "within_fraction": 0.3}
+                                        "f_statistic": 1.0, "within_fraction": 0.2}
     edw = [{"amplitudes": [factor * 6.0, factor * 6.5], "verdict": edwards,
             "f_p_value": 1e-6 if edwards == "nonlinear" else 0.4,
             "tails": {"high_volume": {"fails": edwards == "nonlinear", "direction": "above the line", "z": 4.0}}},
@@ -66,7 +66,7 @@ def test_the_opposite_numbers_make_them_fail():
     s["convergence"][repr(8.0)]["I"] = 300                   # I keeps rising from 7.5 to 8
     s["replica_ergodicity"][repr(7.9)]["verdict"] = "replica averages disagree (F = 5, p = 1e-5): ..."
     s["replica_ergodicity"][repr(4.5)].update(verdict="consistent with ergodic (p = 0.3): could detect ...",
-                                              f_statistic=1.0)   # bounded below the paper's 0.16 sd
+                                              f_statistic=1.0, within_fraction=0.2)   # bounded below 0.04 sd
     for a in PAPER:                                          # I right after the k = 1 pass
         s["convergence"][repr(a)].update(I=5, I_se=0.5)
     s["convergence"][repr(8.0)].update(I=9, I_se=0.5)
@@ -88,7 +88,7 @@ def test_gap_growth_within_the_intervals_cannot_be_decided_and_says_what_would()
 
 def test_consistent_without_power_is_not_ergodic():
     s = _summary()
-    for a in (7.9, 8.0):     # noisy batches: F = 1 allows spreads up to ~0.46 sd, above the 0.16 sd bar
+    for a in (7.9, 8.0):     # noisy batches: F = 1 allows spreads up to ~0.46 sd, above the 0.04 sd bar
         s["replica_ergodicity"][repr(a)]["within_fraction"] = 3.0
     cl = {c.id: c for c in judge(s, _ensembles())}
     assert cl["4c"].verdict == UNDECIDED and "power" in cl["4c"].to_decide
@@ -96,8 +96,9 @@ def test_consistent_without_power_is_not_ergodic():
                                               within_fraction=3.0)     # a weak non-rejection
     c4a = {c.id: c for c in judge(s, _ensembles())}["4a"]
     assert c4a.verdict == UNDECIDED and "a gap up to" in c4a.to_decide
-    # the same non-rejection with quiet batches bounds the gap below what the paper saw: fails
-    s["replica_ergodicity"][repr(4.5)]["within_fraction"] = 0.3
+    # the same non-rejection with quiet batches bounds the gap where the paper's test would
+    # reject 5 % of the time: fails
+    s["replica_ergodicity"][repr(4.5)]["within_fraction"] = 0.2
     assert {c.id: c.verdict for c in judge(s, _ensembles())}["4a"] == FAILS
 
 
@@ -168,3 +169,35 @@ def test_an_invariant_shape_seen_only_coarsely_does_not_make_claim_1_hold():
     s["convergence"][repr(6.0)]["eps_star"] = 0.3
     c = judge(s, _ensembles())[0]
     assert c.verdict == UNDECIDED and "seen only at eps* = 0.3" in c.to_decide
+
+
+def test_the_gap_bar_is_where_the_paper_s_own_test_rejects_five_percent_of_the_time():
+    # the paper's Fig. 4 test: KS at 99 % between 1000 trajectory values whose mean sits
+    # mu ~ N(0, sigma_r) off the ensemble's and 2000 ensemble values; at PAPER_GAP_BAR_SD it
+    # must reject ~5 % of the time (400 ensembles: binomial sd 1.1 %; 0.02-0.09 is -2.7/+3.6 sd)
+    from analysis.claims import PAPER_GAP_BAR_SD
+    from analysis.ks import eps_star, ks_distance
+    rng = np.random.default_rng(20120601)
+    eps = float(eps_star(1000, 2000, 0.01, "paper"))
+    hits = [ks_distance(rng.normal(rng.normal(0, PAPER_GAP_BAR_SD), 1, 1000), rng.normal(0, 1, 2000)) > eps
+            for _ in range(400)]
+    assert 0.02 <= np.mean(hits) <= 0.09
+
+
+def test_missing_or_nan_fields_leave_claims_undecided_without_crashing():
+    s = _summary()
+    for a in PAPER:
+        s["convergence"][repr(a)]["eps_star"] = float("nan")
+    for e in s["replica_ergodicity"].values():
+        e.pop("within_fraction")
+    s["replica_ergodicity"][repr(4.5)]["verdict"] = "consistent with ergodic (p = 0.3): ..."
+    c = {c.id: c for c in judge(s, _ensembles())}
+    assert c["1"].verdict == UNDECIDED and c["2"].verdict in (UNDECIDED, HOLDS) and c["3b"].verdict == UNDECIDED
+    assert c["4a"].verdict == UNDECIDED and "n/a" in c["4a"].to_decide and c["4c"].verdict == UNDECIDED
+
+
+def test_claim_4b_is_not_judged_from_a_replica_test_that_could_not_tell():
+    s = _summary()
+    s["replica_ergodicity"][repr(6.5)]["verdict"] = "cannot tell: the replicas still drift within the 200 taps"
+    c = {c.id: c for c in judge(s, _ensembles())}["4b"]
+    assert c.verdict == UNDECIDED and "cannot tell" in c.to_decide

@@ -124,3 +124,26 @@ def test_a_dem_tap_that_hit_the_cap_is_counted_unsettled(tmp_path):
     counts = settling_counts(open_results(tmp_path / "l.h5"))
     assert counts == {6.0: {"measured": 6, "unsettled": 2}}      # 2e-8 above, 1e-8 at the bound
     assert "2 of 6 measurements" in unsettled_warnings(counts, "lammps")[0]
+
+
+def test_common_replicas_keep_only_the_replicas_complete_at_every_amplitude(tmp_path):
+    import numpy as np
+
+    from analysis.io import DataError, load_volumes
+    from analysis.store import ResultsStore
+    p = tmp_path / "s.h5"
+    with ResultsStore.create(p, scene_text="# t\n", engine="edmd", engine_version="0", amplitudes=[1.0, 2.0],
+                             replicas=3, taps=2, seeds=np.arange(3, dtype=np.uint64), n_particles=10,
+                             box_lengths=(3.0, 3.0)) as st:
+        for a, r in [(1.0, 0), (2.0, 0), (1.0, 1), (2.0, 2), (1.0, 2)]:   # replica 1 missing at A = 2
+            v = np.array([10.0, 9.0, 9.5]) + r
+            st.write_replica(a, r, volumes=v, bulk_volumes=0.9 * v, kinetic_energy=np.zeros(3),
+                             events=np.zeros(3, np.int64))
+    every = load_volumes(p).ensembles[1.0]
+    common = load_volumes(p, common_replicas=True).ensembles[1.0]
+    assert np.isfinite(every).all(axis=1).sum() == 3 and np.isfinite(common).all(axis=1).sum() == 2
+    assert np.isnan(common[1]).all() and np.array_equal(common[2], every[2])
+    csv = tmp_path / "e.csv"
+    csv.write_text("amplitude,replica,tap,volume\n1,0,0,10\n1,0,1,9\n")
+    with pytest.raises(DataError, match="common-replicas needs an HDF5"):
+        load_volumes(csv, common_replicas=True)

@@ -289,6 +289,9 @@ def _pooled_verdict(p: dict, alpha: float) -> tuple[str, str]:
                   if p["dependence_p"] < alpha else ""))
     if judged["beyond"]:
         return "fails", f"beyond: {pct}{dep}"
+    if n >= VERDICT_PAIRS and judged["equivalent"] and math.isfinite(p["dependence_p"]) and p["dependence_p"] < alpha:
+        # unequal differences can average to nothing: the per-amplitude rows decide then
+        return "no power", f"equivalent on average, but the difference depends on A: {pct}{dep}"
     if n >= VERDICT_PAIRS and judged["equivalent"]:
         return "holds", f"{pct}{dep}"
     if n < VERDICT_PAIRS:
@@ -720,7 +723,8 @@ def comparison_view(res: dict, figs: dict) -> dict:
                            f"{lb} (B)": {k: v for k, v in res["b"].items() if k != "scene_text"}},
                           context="comparison", corner="", caption="Results files", id="files-table",
                           order=("label", "engine", "engine_version", "replicas", "taps", "path"))
-    beds = {True: "yes", False: "no: the pairs share seeds, not beds", None: "no pair complete in both yet"}
+    beds = {True: "yes", False: "no: the pairs share seeds, not beds",
+            None: "no pair complete in both yet" if res["paired"] else "no shared replica seeds: no pairs"}
     settings = kv_table({**{k: res[k] for k in ("n_particles", "amplitudes", "tail_taps", "taps_compared",
                                                 "paired", "paired_replicas", "alpha")},
                          "same_beds": beds[res.get("same_beds")]},

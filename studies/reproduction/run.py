@@ -7,7 +7,8 @@ events in the store before and after, and the CPU seconds the run's processes us
 A SIGTERM is passed on to tapsuite (a Ctrl-C reaches it from the terminal itself), which
 stops at once: the finished units are safe in the store, the units in flight are lost and
 their CPU is logged with the run (so a rate from interrupted runs is low by up to one unit
-per run per worker). The line is written either way, also when the store cannot be read.
+per run per worker). The line is written either way, also when the store cannot be read (not when the
+planned replicas were already in: then nothing runs and nothing is logged).
 ``benchmarks/bench_reproduction.py`` reads these lines beside the stores for the study's
 measured taps per CPU second.
 
@@ -95,6 +96,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, lambda *_: None)
     start = time.time()
     proc = subprocess.Popen(cmd, cwd=ROOT)
+    at_target = False
     while True:
         try:
             rc = proc.wait(timeout=POLL)
@@ -102,14 +104,15 @@ def main(argv=None) -> int:
         except subprocess.TimeoutExpired:
             if first_replicas_done(ROOT / store, target):
                 proc.send_signal(signal.SIGTERM)     # the planned replicas are in: stop here
-                rc = proc.wait()
+                proc.wait()
+                rc, at_target = 0, True              # a planned stop, not an interruption
                 break
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     after = store_state(ROOT / store)
     line = {"part": args.part, "scene": scene, "store": store, "start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start)),
             "wall_seconds": round(time.time() - start, 1), "cpu_seconds": round(usage.ru_utime + usage.ru_stime, 2),
-            "workers": args.workers, "replicas_planned": target, "returncode": rc, "before": before,
-            "after": after}
+            "workers": args.workers, "replicas_planned": target, "stopped_at_target": at_target,
+            "returncode": rc, "before": before, "after": after}
     LOG.parent.mkdir(parents=True, exist_ok=True)
     with LOG.open("a") as f:
         f.write(json.dumps(line) + "\n")
