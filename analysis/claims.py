@@ -339,7 +339,8 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     else:
         v4a = UNDECIDED
         need4a = "; ".join(f"{m.label(pa)}: " + (f"{res[pa].get('verdict')}" if words[pa] != "ergodic" else
-                                                 f"consistent, but a gap up to {_fmt(bounds[pa])} sd is allowed "
+                                                 f"consistent, but a gap up to "
+                                                 f"{f'{bounds[pa]:.2g}' if bounds[pa] is not None else 'n/a'} sd is allowed "
                                                  f"(to fail the claim: bounded below {PAPER_GAP_BAR_SD:.2g} sd, "
                                                  "where the paper's test would reject 5 % of the time)")
                            for pa in NONERGODIC if words[pa] != "nonergodic")
