@@ -105,6 +105,11 @@ def _fmt(x, se=None) -> str:
     return f"{x:.{digits}f} ± {se:.{digits}f}"
 
 
+def _eps(c: dict) -> float:
+    """A convergence entry's eps* (NaN when the summary has none)."""
+    return float(c["eps_star"]) if c.get("eps_star") is not None else math.nan
+
+
 def _replicas_to_tell(n: int, effect: float, se: float) -> int | None:
     """Replicas at which an effect of this size lies Z errors from 0, errors ~ 1/sqrt(n)."""
     if not (math.isfinite(effect) and math.isfinite(se)) or effect == 0 or se <= 0:
@@ -139,7 +144,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     else:
         c = conv[_key(a)]
         ratio, se, n = narrowing(ensembles[a], int(c["invariant_tap"]))
-        eps1 = float(c["eps_star"]) if c.get("eps_star") is not None else math.nan
+        eps1 = _eps(c)
         ours = (f"sd(invariant) / sd(rho_0) = {_fmt(ratio, se)} ({n} replicas, tap {c['invariant_tap']}); "
                 f"invariant: {c['verdict'] or ('converged' if c['converged'] else 'never converges')} "
                 f"at eps* = {eps1:.2g}")
@@ -170,7 +175,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             continue
         c = conv[_key(a)]
         k1, i, ise = c.get("first_k1_below"), c.get("I"), c.get("I_se")
-        eps = float(c["eps_star"]) if c.get("eps_star") is not None else math.nan
+        eps = _eps(c)
         rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)} (eps* = {eps:.2g})")
         if c["converged"] and k1 is not None and ise is not None:
             ise = max(float(ise), I_SE_FLOOR)
@@ -251,17 +256,17 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         return (d, se), f"I({p2:g}) - I({p1:g}) = {_fmt(float(d), se)}"
     rise, rtext = step(*I_RISE)
     fall, ftext = step(*I_FALL)
+    three = [conv[_key(m(pa))] for pa in (*I_RISE, I_FALL[1])] if rise is not None and fall is not None else []
+    ns3b, eps3 = {int(c["n_replicas"]) for c in three}, [_eps(c) for c in three]
     if (rise is None and rtext.endswith("not run")) or (fall is None and ftext.endswith("not run")):
         v, need = NOT_RUN, ""
     elif rise is None or fall is None:
         v, need = UNDECIDED, "an equilibrium step with a bootstrap error at each of the three amplitudes"
-    elif len(ns3b := {int(conv[_key(m(pa))]["n_replicas"]) for pa in (*I_RISE, I_FALL[1])}) > 1:
+    elif len(ns3b) > 1:
         # I depends on the replica count (eps* does): only the same n at every amplitude compares
         v, need = UNDECIDED, f"the same replica count at the three amplitudes (now {sorted(ns3b)})"
-    elif not all((e := conv[_key(m(pa))].get("eps_star")) is not None and e <= I_RESOLVED_EPS
-                 for pa in (*I_RISE, I_FALL[1])):
-        eps3 = [conv[_key(m(pa))].get("eps_star") for pa in (*I_RISE, I_FALL[1])]
-        worst = max((float(e) for e in eps3 if e is not None and math.isfinite(e)), default=math.nan)
+    elif not all(e <= I_RESOLVED_EPS for e in eps3):
+        worst = max((e for e in eps3 if math.isfinite(e)), default=math.nan)
         more = f": ~{replicas_for_eps(I_RESOLVED_EPS, worst, min(ns3b))} replicas" if math.isfinite(worst) else ""
         v, need = UNDECIDED, f"I resolved at eps* <= {I_RESOLVED_EPS:.3g} (now {_fmt(worst)}{more})"
     else:
@@ -311,8 +316,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     spreads = [res[pa].get("between_fraction") for pa in NONERGODIC
                if words[pa] == "nonergodic" and res[pa].get("between_fraction") is not None]
     tol = min([PAPER_GAP_BAR_SD] + spreads)
-    bounds = {pa: (bound(e, len(NONERGODIC) if pa in NONERGODIC else len(ERGODIC)) if e else None)
-              for pa, e in res.items()}
+    def k_of(pa):            # the amplitudes claim 4a or 4c tests together
+        return len(NONERGODIC) if pa in NONERGODIC else len(ERGODIC)
+    bounds = {pa: (bound(e, k_of(pa)) if e else None) for pa, e in res.items()}
     bounded = {pa: (b is not None and b < (PAPER_GAP_BAR_SD if pa in NONERGODIC else tol))
                for pa, b in bounds.items()}
 
@@ -321,9 +327,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         if e is None:
             return "not run"
         d = bounds[pa]
-        k = len(NONERGODIC) if pa in NONERGODIC else len(ERGODIC)
         what = ("" if d is None or words[pa] == "nonergodic" else
-                f"; spread <= {d:.2g} sd at {100 * (1 - 0.05 / k):.3g} %" if use_rep else f"; detects shifts >= {d:.2g} sd")
+                f"; spread <= {d:.2g} sd at {100 * (1 - 0.05 / k_of(pa)):.3g} %" if use_rep
+                else f"; detects shifts >= {d:.2g} sd")
         return (str(e.get("verdict")).split(": could")[0].split(": their spread")[0] + what
                 + (f"; spread {e['between_fraction']:.2g} sd" if words[pa] == "nonergodic"
                    and e.get("between_fraction") is not None else ""))

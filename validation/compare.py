@@ -206,6 +206,13 @@ def _same_beds(ra, rb, amps, pair_a, pair_b) -> tuple[int, int]:
     return int((same & seen).sum()), int(seen.sum())
 
 
+def _what_would_tell(n: int, se: float, phi: float) -> str:
+    """Why an equivalence test within RESOLUTION of ``phi`` could not pass at ``n`` pairs."""
+    m = replicas_for_power(n, se, RESOLUTION * abs(phi))
+    return (f"~{m} pairs for 80 % power at a true difference of 0" if m > n else
+            "the difference itself lies near the margin: more pairs only narrow it")
+
+
 def _paired_equivalence(rows) -> tuple[str, str]:
     """Status and detail of "the paired mean phi difference is within RESOLUTION of phi" over
     ``rows`` (one measure, every amplitude): fails when one amplitude lies beyond it
@@ -229,10 +236,8 @@ def _paired_equivalence(rows) -> tuple[str, str]:
         elif judged["equivalent"]:
             passed.append(pct)
         else:
-            m = replicas_for_power(n, se, RESOLUTION * abs(r.mean_phi_a))
-            why = (f"~{m} pairs for 80 % power at a true difference of 0" if m > n else
-                   "the difference itself lies near the margin: more pairs only narrow it")
-            need.append(f"{pct}{' (differs from 0)' if judged['differs'] else ''}, {why}")
+            need.append(f"{pct}{' (differs from 0)' if judged['differs'] else ''}, "
+                        f"{_what_would_tell(n, se, r.mean_phi_a)}")
     if beyond:
         return "fails", "beyond at " + "; ".join(beyond)
     if not short and not need:
@@ -277,7 +282,7 @@ def _pooled_over_amplitudes(diffs, phis) -> dict | None:
 
 def _pooled_verdict(p: dict, alpha: float) -> tuple[str, str]:
     """Status and detail of the pooled equivalence test (one test, t at 97.5 %)."""
-    n, tol = p["n"], RESOLUTION * abs(p["phi"])
+    n = p["n"]
     judged = judge_difference(p["difference"], p["se"], n, p["phi"], float(stats.t.ppf(0.975, n - 1)))
     pct = (f"{100 * p['relative']:+.2f} ± {100 * p['relative_se']:.2f} % over {n} pairs complete at all "
            f"{p['amplitudes']} amplitudes")
@@ -289,17 +294,15 @@ def _pooled_verdict(p: dict, alpha: float) -> tuple[str, str]:
                   if p["dependence_p"] < alpha else ""))
     if judged["beyond"]:
         return "fails", f"beyond: {pct}{dep}"
-    if n >= VERDICT_PAIRS and judged["equivalent"] and math.isfinite(p["dependence_p"]) and p["dependence_p"] < alpha:
-        # unequal differences can average to nothing: the per-amplitude rows decide then
-        return "no power", f"equivalent on average, but the difference depends on A: {pct}{dep}"
-    if n >= VERDICT_PAIRS and judged["equivalent"]:
-        return "holds", f"{pct}{dep}"
     if n < VERDICT_PAIRS:
         return "no power", f"fewer than {VERDICT_PAIRS} pairs: {pct}{dep}"
-    m = replicas_for_power(n, p["se"], tol)
-    why = (f"~{m} pairs for 80 % power at a true difference of 0" if m > n else
-           "the difference itself lies near the margin: more pairs only narrow it")
-    return "no power", f"cannot tell at this size: {pct}{' (differs from 0)' if judged['differs'] else ''}, {why}{dep}"
+    if judged["equivalent"]:
+        if math.isfinite(p["dependence_p"]) and p["dependence_p"] < alpha:
+            # unequal differences can average to nothing: the per-amplitude rows decide then
+            return "no power", f"equivalent on average, but the difference depends on A: {pct}{dep}"
+        return "holds", f"{pct}{dep}"
+    return "no power", (f"cannot tell at this size: {pct}{' (differs from 0)' if judged['differs'] else ''}, "
+                        f"{_what_would_tell(n, p['se'], p['phi'])}{dep}")
 
 
 class EngineComparison:
