@@ -269,6 +269,17 @@ class Simulation:
         return self._skin if self._core.neighbour_lists else 0.0
 
     @property
+    def paired_kernel(self) -> bool:
+        """Whether the neighbour-list pair kernel takes two partners at once (SSE2; the default).
+        Off, the scalar kernel runs: the same trajectories bitwise, slower (a diagnostic switch,
+        for the benchmark's baseline and the test that checks the two agree)."""
+        return self._core.paired_kernel
+
+    @paired_kernel.setter
+    def paired_kernel(self, on: bool) -> None:
+        self._core.paired_kernel = bool(on)
+
+    @property
     def sleep(self) -> SleepRule | None:
         return self._sleep
 

@@ -80,6 +80,23 @@ def test_final_state_is_bitwise_the_recorded_one(name):
     assert _digest(SCENARIOS[name]()) == GOLDEN[name]
 
 
+@pytest.mark.parametrize("name", ["bulk, lists", "bed, power law, default structure", "bed, tc law"])
+def test_the_scalar_pair_kernel_gives_the_same_bits(name, monkeypatch):
+    """The paired (SSE2) list kernel is the default; the scalar one must give the recorded
+    trajectory too. Every Simulation is built with the switch off, so both paths are checked
+    against one record (the records predate the paired kernel)."""
+    init = Simulation.__init__
+
+    def scalar(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self.paired_kernel = False
+
+    monkeypatch.setattr(Simulation, "__init__", scalar)
+    sim = SCENARIOS[name]()
+    assert sim.paired_kernel is False
+    assert _digest(sim) == GOLDEN[name]
+
+
 def test_the_scenarios_are_distinct():  # a hash that ignored the state would pass the test above
     assert len(set(GOLDEN.values())) == len(GOLDEN) == len(SCENARIOS)
 

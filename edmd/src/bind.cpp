@@ -100,6 +100,7 @@ NB_MODULE(_core, m) {
         .def_prop_ro("virial_time", &Engine::virial_time)
         .def_prop_ro("cells_z", &Engine::cells_z)
         .def_prop_ro("neighbour_lists", &Engine::neighbour_lists)
+        .def_prop_rw("paired_kernel", &Engine::paired_kernel, &Engine::set_paired_kernel)
         .def("reset_virial", &Engine::reset_virial)
         .def("counts", [](const Engine& e) {
             const auto& c = e.counts();

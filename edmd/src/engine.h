@@ -113,6 +113,10 @@ public:
     double virial_time() const { return time_ - virial_t0_; }
     void reset_virial() { virial_ = 0.0; virial_t0_ = time_; }
     std::size_t cells_z() const { return ncz_; }
+    // The paired (SSE2) list kernel, or the scalar one: the same trajectories bitwise (kernels.h);
+    // the switch is there for the benchmark's in-process baseline and the tests that check it.
+    void set_paired_kernel(bool on) { paired_ = on; }
+    bool paired_kernel() const { return paired_; }
     bool neighbour_lists() const { return nl_; }
 
     void record_events(std::size_t max_records) { log_max_ = max_records; log_.clear(); }
@@ -152,6 +156,7 @@ private:
 
     // neighbour lists (nl_): list centres, the cells index the centres instead of the spheres
     bool nl_ = false;
+    bool paired_ = true;
     double skin_ = 0.0, half_ = 0.0, reach2_ = 1.0;
     std::vector<double> cx_, cy_, cz_;
     struct Centre { double x, y, z; };
@@ -204,6 +209,7 @@ private:
     template <int M> void predict_pairs(int i, Event& best) const;
     struct Best { double t; int j; };  // the earliest pair event so far (j = -1: none yet)
     template <int M> void pair_event(const Frame& f, const Particle& a, int j, Best& best, const Neighbour* nb) const;
+    template <int M> void pair_event2(const Frame& f, const Particle& a, const Neighbour* nb, Best& best) const;
     template <int M, class F> void each_image(const Frame& f, double dx, double dy, double dz, double mx,
                                               double my, double mz, F&& image) const;
     template <int M> void visit(const Frame& f, const Particle& a, int i, int j, bool ai, Best& best,

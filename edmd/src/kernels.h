@@ -115,6 +115,91 @@ EDMD_INLINE void Engine::pair_event(const Frame& f, const Particle& a, int j, Be
     each_image<M>(f, dx, dy, dz, mx, my, mz, image);
 }
 
+#if defined(__SSE2__)
+// Two listed partners at once: pair_event's arithmetic, operation for operation, in the two
+// lanes of an SSE2 register (baseline x86-64). IEEE operations round alike in either form
+// (-ffp-contract=off: nothing fused), the selects keep pair_event's choices bit for bit
+// (_mm_max_pd(y, x) is std::max(x, y), NaN and all), and the earlier partner is offered first,
+// so the pair gives the events, and the trajectories, of two scalar calls. The square root and
+// the division, the kernel's slowest operations, then serve two candidates each.
+template <int M>
+EDMD_INLINE void Engine::pair_event2(const Frame& f, const Particle& a, const Neighbour* nb, Best& best) const {
+    constexpr bool kGravity = M & kModeGravity, kWall = M & kModeWall, kCurrent = M & kModeCurrent;
+    static_assert(M & kModeLists, "pair_event2 reads the image from the list entry");
+    const Particle& b0 = p_[nb[0].j];
+    const Particle& b1 = p_[nb[1].j];
+    auto both = [](double lo, double hi) { return _mm_set_pd(hi, lo); };  // lane 0: nb[0]
+    auto pick = [](__m128d m, __m128d x, __m128d y) {                     // m ? x : y, by bits
+        return _mm_or_pd(_mm_and_pd(m, x), _mm_andnot_pd(m, y));
+    };
+    const __m128d bx = both(b0.x, b1.x), by = both(b0.y, b1.y), bz = both(b0.z, b1.z);
+    const __m128d bvx = both(b0.vx, b1.vx), bvy = both(b0.vy, b1.vy), bvz = both(b0.vz, b1.vz);
+    const __m128d bt = both(b0.t, b1.t);
+    const __m128d ax = _mm_set1_pd(a.x), ay = _mm_set1_pd(a.y), az = _mm_set1_pd(a.z);
+    const __m128d avx = _mm_set1_pd(a.vx), avy = _mm_set1_pd(a.vy), avz = _mm_set1_pd(a.vz);
+    const __m128d at = _mm_set1_pd(a.t);
+    const __m128d g = _mm_set1_pd(f.g), hg = _mm_set1_pd(0.5 * f.g);  // 0.5 * f.g * d rounds as (0.5 g) d
+    __m128d tr, dx, dy, dz, dvz;
+    if constexpr (kCurrent) {
+        tr = at;
+        const __m128d d = _mm_sub_pd(at, bt);
+        dx = _mm_sub_pd(_mm_add_pd(bx, _mm_mul_pd(bvx, d)), ax);
+        dy = _mm_sub_pd(_mm_add_pd(by, _mm_mul_pd(bvy, d)), ay);
+        if constexpr (kGravity) {
+            dz = _mm_sub_pd(_mm_add_pd(bz, _mm_mul_pd(_mm_sub_pd(bvz, _mm_mul_pd(hg, d)), d)), az);
+            dvz = _mm_sub_pd(_mm_sub_pd(bvz, _mm_mul_pd(g, d)), avz);
+        } else {
+            dz = _mm_sub_pd(_mm_add_pd(bz, _mm_mul_pd(bvz, d)), az);
+            dvz = _mm_sub_pd(bvz, avz);
+        }
+    } else {
+        const __m128d older = _mm_cmple_pd(bt, at);  // b is the earlier sphere E
+        const __m128d ex = pick(older, bx, ax), lx = pick(older, ax, bx);
+        const __m128d ey = pick(older, by, ay), ly = pick(older, ay, by);
+        const __m128d ez = pick(older, bz, az), lz = pick(older, az, bz);
+        const __m128d evx = pick(older, bvx, avx), evy = pick(older, bvy, avy), evz = pick(older, bvz, avz);
+        const __m128d et = pick(older, bt, at), lt = pick(older, at, bt);
+        const __m128d s = pick(older, _mm_set1_pd(1.0), _mm_set1_pd(-1.0));
+        tr = lt;
+        const __m128d d = _mm_sub_pd(lt, et);
+        dx = _mm_mul_pd(s, _mm_sub_pd(_mm_add_pd(ex, _mm_mul_pd(evx, d)), lx));
+        dy = _mm_mul_pd(s, _mm_sub_pd(_mm_add_pd(ey, _mm_mul_pd(evy, d)), ly));
+        if constexpr (kGravity) {
+            const __m128d lvz = pick(older, avz, bvz);
+            dz = _mm_mul_pd(s, _mm_sub_pd(_mm_add_pd(ez, _mm_mul_pd(_mm_sub_pd(evz, _mm_mul_pd(hg, d)), d)), lz));
+            dvz = _mm_mul_pd(s, _mm_sub_pd(_mm_sub_pd(evz, _mm_mul_pd(g, d)), lvz));
+        } else {
+            dz = _mm_mul_pd(s, _mm_sub_pd(_mm_add_pd(ez, _mm_mul_pd(evz, d)), lz));
+            dvz = _mm_sub_pd(bvz, avz);
+        }
+    }
+    const __m128d dvx = _mm_sub_pd(bvx, avx), dvy = _mm_sub_pd(bvy, avy);
+    const __m128d v2 = _mm_add_pd(_mm_add_pd(_mm_mul_pd(dvx, dvx), _mm_mul_pd(dvy, dvy)), _mm_mul_pd(dvz, dvz));
+    const __m128d mx = both(nb[0].mx, nb[1].mx), my = both(nb[0].my, nb[1].my);
+    const __m128d ex = _mm_sub_pd(dx, _mm_mul_pd(_mm_set1_pd(f.lx), mx));
+    const __m128d ey = _mm_sub_pd(dy, _mm_mul_pd(_mm_set1_pd(f.ly), my));
+    __m128d ez = dz;
+    if constexpr (!kWall) ez = _mm_sub_pd(dz, _mm_mul_pd(_mm_set1_pd(f.lz), both(nb[0].mz, nb[1].mz)));
+    const __m128d bb = _mm_add_pd(_mm_add_pd(_mm_mul_pd(ex, dvx), _mm_mul_pd(ey, dvy)), _mm_mul_pd(ez, dvz));
+    const __m128d c = _mm_sub_pd(_mm_add_pd(_mm_add_pd(_mm_mul_pd(ex, ex), _mm_mul_pd(ey, ey)), _mm_mul_pd(ez, ez)),
+                                 _mm_set1_pd(1.0));
+    const __m128d zero = _mm_setzero_pd();
+    const __m128d disc = _mm_sub_pd(_mm_mul_pd(bb, bb), _mm_mul_pd(v2, c));
+    const __m128d root = _mm_add_pd(tr, _mm_div_pd(c, _mm_sub_pd(_mm_sqrt_pd(_mm_max_pd(disc, zero)), bb)));
+    const __m128d touching = _mm_cmple_pd(c, zero);
+    const __m128d hit = _mm_and_pd(_mm_cmplt_pd(bb, zero), _mm_or_pd(touching, _mm_cmpge_pd(disc, zero)));
+    const __m128d t = pick(hit, _mm_max_pd(_mm_set1_pd(f.time), pick(touching, tr, root)),
+                           _mm_set1_pd(kInf));
+    const double t0 = _mm_cvtsd_f64(t), t1 = _mm_cvtsd_f64(_mm_unpackhi_pd(t, t));
+    bool better = t0 < best.t;
+    best.t = better ? t0 : best.t;
+    best.j = better ? nb[0].j : best.j;
+    better = t1 < best.t;
+    best.t = better ? t1 : best.t;
+    best.j = better ? nb[1].j : best.j;
+}
+#endif
+
 // A moving sphere against a sleeping (static) one: relative motion is a parabola, so contact
 // is the first root of a quartic (static_contact, sleep.cpp). The image is the one the
 // pair kernel would use: from the list entry, or the nearest one now.
@@ -286,9 +371,14 @@ inline void Engine::predict_pairs(int i, Event& best) const {
         for (std::size_t j = 0; j < n_; ++j)
             if (static_cast<int>(j) != i) visit<M>(f, a, i, static_cast<int>(j), ai, b, nullptr);
     } else {
-        const Neighbour* list = list_begin(i);
-        for (const Neighbour* nb = list, *end = list + list_len_[i]; nb != end; ++nb)
-            visit<M>(f, a, i, nb->j, ai, b, nb);
+        const Neighbour* nb = list_begin(i);
+        const Neighbour* const end = nb + list_len_[i];
+#if defined(__SSE2__)
+        if constexpr ((M & kModeLists) && !(M & kModeSleep))  // (sleepers take the static kernel)
+            if (paired_)
+                for (; end - nb >= 2; nb += 2) pair_event2<M>(f, a, nb, b);
+#endif
+        for (; nb != end; ++nb) visit<M>(f, a, i, nb->j, ai, b, nb);
     }
     if (b.j >= 0) best = Event{b.t, b.j, count_[b.j], kPair, 0};
 }
