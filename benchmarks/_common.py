@@ -77,13 +77,28 @@ def _commit() -> str | None:
     return sha + ("+dirty" if dirty else "")
 
 
+def _cpu_model() -> str | None:
+    """The CPU's model name (Linux: /proc/cpuinfo), None where it cannot be read. The shared
+    machine's host has changed between days (Intel Xeon, AMD EPYC): CPU seconds measured on
+    different models are not comparable, in-process ratios are."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
 def header(name: str, **more: Any) -> dict:
     """The head of a benchmark's JSON document: ``benchmark`` (its name), ``machine`` (python,
-    platform, processor, node, cpus), ``python``, ``cpus``, ``load_average`` (1, 5 and 15 min
-    at the start: the machine is shared), ``commit`` and ``time`` (UTC), then ``more``."""
+    platform, processor, cpu_model, node, cpus), ``python``, ``cpus``, ``load_average`` (1, 5
+    and 15 min at the start: the machine is shared), ``commit`` and ``time`` (UTC), then
+    ``more``."""
     machine = {"python": platform.python_version(), "platform": platform.platform(),
-               "processor": platform.processor() or platform.machine(), "node": platform.node(),
-               "cpus": os.cpu_count()}
+               "processor": platform.processor() or platform.machine(), "cpu_model": _cpu_model(),
+               "node": platform.node(), "cpus": os.cpu_count()}
     try:
         load = [round(x, 2) for x in os.getloadavg()]
     except OSError:  # pragma: no cover - no load average on this platform
