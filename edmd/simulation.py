@@ -270,13 +270,17 @@ class Simulation:
 
     @property
     def paired_kernel(self) -> bool:
-        """Whether the neighbour-list pair kernel takes two partners at once (SSE2; the default).
-        Off, the scalar kernel runs: the same trajectories bitwise, slower (a diagnostic switch,
-        for the benchmark's baseline and the test that checks the two agree)."""
+        """Whether the neighbour-list pair kernel takes two partners at once (SSE2 on x86-64: the
+        default there; False on builds without it). Off, the scalar kernel runs: the same
+        trajectories bitwise, slower (a diagnostic switch, for the benchmark's baseline and the
+        tests that check the two agree). Runs with a sleep rule always use the scalar kernel."""
         return self._core.paired_kernel
 
     @paired_kernel.setter
     def paired_kernel(self, on: bool) -> None:
+        if on and not _core.Engine.paired_available():
+            raise ValueError("paired_kernel: this build has no paired kernel (it needs SSE2 double "
+                             "arithmetic, x86-64); the scalar kernel is the one it runs")
         self._core.paired_kernel = bool(on)
 
     @property

@@ -101,6 +101,7 @@ NB_MODULE(_core, m) {
         .def_prop_ro("cells_z", &Engine::cells_z)
         .def_prop_ro("neighbour_lists", &Engine::neighbour_lists)
         .def_prop_rw("paired_kernel", &Engine::paired_kernel, &Engine::set_paired_kernel)
+        .def_static("paired_available", &Engine::paired_available)
         .def("reset_virial", &Engine::reset_virial)
         .def("counts", [](const Engine& e) {
             const auto& c = e.counts();

@@ -84,6 +84,8 @@ constexpr std::array<Fn, sizeof...(K)> kernel_table(std::index_sequence<K...>, M
 }
 }  // namespace
 
+bool Engine::paired_available() { return EDMD_PAIRED_KERNEL != 0; }
+
 int Engine::kernel_mode(int i) const {
     return mode_ | (p_[i].t == time_ ? kModeCurrent : 0);
 }

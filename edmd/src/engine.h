@@ -115,8 +115,10 @@ public:
     std::size_t cells_z() const { return ncz_; }
     // The paired (SSE2) list kernel, or the scalar one: the same trajectories bitwise (kernels.h);
     // the switch is there for the benchmark's in-process baseline and the tests that check it.
-    void set_paired_kernel(bool on) { paired_ = on; }
+    // Where the paired kernel is not compiled in (non-x86-64 builds) it reads false and stays so.
+    void set_paired_kernel(bool on) { paired_ = on && paired_available(); }
     bool paired_kernel() const { return paired_; }
+    static bool paired_available();
     bool neighbour_lists() const { return nl_; }
 
     void record_events(std::size_t max_records) { log_max_ = max_records; log_.clear(); }
@@ -156,7 +158,7 @@ private:
 
     // neighbour lists (nl_): list centres, the cells index the centres instead of the spheres
     bool nl_ = false;
-    bool paired_ = true;
+    bool paired_ = paired_available();
     double skin_ = 0.0, half_ = 0.0, reach2_ = 1.0;
     std::vector<double> cx_, cy_, cz_;
     struct Centre { double x, y, z; };

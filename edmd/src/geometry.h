@@ -8,6 +8,15 @@
 #include <immintrin.h>
 #endif
 
+// The paired list kernel (kernels.h) needs SSE2 for its vectors *and* for scalar double
+// arithmetic (x86-64; not 32-bit x87 builds, whose excess precision would round the scalar
+// kernel differently), so that the two kernels are bitwise one.
+#if defined(__SSE2__) && (defined(__SSE2_MATH__) || defined(__x86_64__) || defined(_M_X64))
+#define EDMD_PAIRED_KERNEL 1
+#else
+#define EDMD_PAIRED_KERNEL 0
+#endif
+
 // The pair kernel is the hot loop's body: inlined into each of its loops, whatever the
 // compiler's size heuristics say (GCC left the clock-generic list variant as a call).
 #if defined(__GNUC__)

@@ -115,7 +115,7 @@ EDMD_INLINE void Engine::pair_event(const Frame& f, const Particle& a, int j, Be
     each_image<M>(f, dx, dy, dz, mx, my, mz, image);
 }
 
-#if defined(__SSE2__)
+#if EDMD_PAIRED_KERNEL
 // Two listed partners at once: pair_event's arithmetic, operation for operation, in the two
 // lanes of an SSE2 register (baseline x86-64). IEEE operations round alike in either form
 // (-ffp-contract=off: nothing fused), the selects keep pair_event's choices bit for bit
@@ -125,7 +125,8 @@ EDMD_INLINE void Engine::pair_event(const Frame& f, const Particle& a, int j, Be
 template <int M>
 EDMD_INLINE void Engine::pair_event2(const Frame& f, const Particle& a, const Neighbour* nb, Best& best) const {
     constexpr bool kGravity = M & kModeGravity, kWall = M & kModeWall, kCurrent = M & kModeCurrent;
-    static_assert(M & kModeLists, "pair_event2 reads the image from the list entry");
+    static_assert((M & kModeLists) && !(M & kModeImages) && !(M & kModeSleep),
+                  "pair_event2: one image, read from the list entry; no sleepers");
     const Particle& b0 = p_[nb[0].j];
     const Particle& b1 = p_[nb[1].j];
     auto both = [](double lo, double hi) { return _mm_set_pd(hi, lo); };  // lane 0: nb[0]
@@ -373,8 +374,9 @@ inline void Engine::predict_pairs(int i, Event& best) const {
     } else {
         const Neighbour* nb = list_begin(i);
         const Neighbour* const end = nb + list_len_[i];
-#if defined(__SSE2__)
-        if constexpr ((M & kModeLists) && !(M & kModeSleep))  // (sleepers take the static kernel)
+#if EDMD_PAIRED_KERNEL
+        // (with a sleep rule, a sleeper takes the static kernel: the scalar loop decides per pair)
+        if constexpr ((M & kModeLists) && !(M & kModeImages) && !(M & kModeSleep))
             if (paired_)
                 for (; end - nb >= 2; nb += 2) pair_event2<M>(f, a, nb, b);
 #endif
