@@ -94,6 +94,20 @@ def study_one(scene: Scene, amplitude: float, bed: int, *, warmup: int, factors:
     return rec
 
 
+def study_task(scene_text: str, source: str, amplitude: float, bed: int, warmup: int,
+               factors: tuple[float, ...]) -> dict:
+    """:func:`study_one` from the scene's text: a picklable work unit for an executor's worker
+    (a process of the local pool or a Dask worker), as ``edmd.ensemble.run_unit`` is."""
+    return study_one(Scene.loads(scene_text, source=source), amplitude, bed, warmup=warmup, factors=factors)
+
+
+def read_records(path: Path) -> list[dict]:
+    """The records of ``path`` in (amplitude, bed) order, whatever order they finished in (a
+    pool or a cluster appends them as they come), so every summary of one set is the same."""
+    recs = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    return sorted(recs, key=lambda r: (float(r["amplitude"]), int(r["bed"])))
+
+
 def physics(scene: Scene) -> dict:
     """What the study's records depend on: the scene less its sizes and labels."""
     d = scene.to_dict()
@@ -124,9 +138,17 @@ def _done(path: Path) -> set[tuple[float, int]]:
 
 
 def run_study(scene: Scene, out: str | os.PathLike, *, beds: int, amplitudes=None, warmup: int = 2,
-              factors: tuple[float, ...] = (2.0, 5.0), log: Callable = print, quiet: bool = False) -> Path:
-    """Run (or continue) the study into ``out``; returns the records file."""
+              factors: tuple[float, ...] = (2.0, 5.0), log: Callable = print, quiet: bool = False,
+              executor=None) -> Path:
+    """Run (or continue) the study into ``out``; returns the records file.
+
+    ``executor`` (``edmd.executors``: a local pool, a Dask cluster) runs the (amplitude, bed)
+    records in parallel, each in one worker; this process appends each to the records file as
+    it finishes. None runs them here, one after the other. A record is the same whichever
+    runs it (its CPU seconds are its worker's)."""
     from tqdm import tqdm
+
+    from edmd.executors import SerialExecutor
 
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -148,18 +170,29 @@ def run_study(scene: Scene, out: str | os.PathLike, *, beds: int, amplitudes=Non
     meta_path.write_text(json.dumps(meta, indent=1))
     done = _done(records)
     todo = [(a, b) for a in amps for b in range(beds) if (a, b) not in done]
+    ex = executor if executor is not None else SerialExecutor()
     log(f"tapsuite settle: {len(todo)} of {len(amps) * beds} (amplitude, bed) records to run "
-        f"(N = {scene.system.n_particles}, rule {scene.settling.rule!r}, plain waits x{', x'.join(f'{f:g}' for f in factors)})")
+        f"(N = {scene.system.n_particles}, rule {scene.settling.rule!r}, plain waits x{', x'.join(f'{f:g}' for f in factors)}) "
+        f"on {ex.description}")
     bar = tqdm(total=len(amps) * beds, initial=len(amps) * beds - len(todo), disable=quiet, unit="bed",
                desc="settling study", dynamic_ncols=True)
+    text, source = scene.to_toml(), str(scene.source)
+    tasks = (((a, b), (text, source, a, b, warmup, tuple(factors))) for a, b in todo)
     with sigint_flag() as stop:
-        for a, b in todo:
-            rec = study_one(scene, a, b, warmup=warmup, factors=factors)
-            with open(records, "a") as fh:
-                fh.write(json.dumps(rec) + "\n")
-            bar.update(1)
-            if stop.is_set():
-                raise KeyboardInterrupt
+        try:
+            for (a, b), rec, err in ex.imap_unordered(study_task, tasks):
+                if err is not None:
+                    raise RuntimeError(f"settling record A = {a:g}, bed {b} failed: {type(err).__name__}: {err}; "
+                                       f"the records finished so far are in {records} (rerun to continue)") from err
+                with open(records, "a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
+                bar.update(1)
+                if stop.is_set():
+                    raise KeyboardInterrupt
+        except BaseException:
+            bar.close()
+            ex.close(cancel=True)  # (a pool's workers stop with their records unwritten: rerun to redo them)
+            raise
     bar.close()
     return records
 
@@ -167,7 +200,7 @@ def run_study(scene: Scene, out: str | os.PathLike, *, beds: int, amplitudes=Non
 def summarise(out: str | os.PathLike, scene: Scene) -> dict:
     """Verdicts per amplitude and measure, cost, and the figure, from the records."""
     outdir = Path(out)
-    recs = [json.loads(x) for x in (outdir / "records.jsonl").read_text().splitlines() if x.strip()]
+    recs = read_records(outdir / "records.jsonl")
     meta = json.loads((outdir / "study.json").read_text())
     recs = [r for r in recs if r.get("design", "independent") == meta.get("design", "independent")]
     by_a: dict[float, list] = {}
@@ -327,8 +360,7 @@ def tune(out: str | os.PathLike, scene: Scene, *, windows=TUNE_WINDOWS, toleranc
     if not path.exists():
         raise ValueError(f"{outdir} holds no study records (records.jsonl): run `tapsuite settle` into it first")
     _check_same_scene(outdir, scene)
-    recs = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
-    recs = [r for r in recs if r.get("design") == "continued"]
+    recs = [r for r in read_records(path) if r.get("design") == "continued"]
     if not recs:
         raise ValueError(f"{path} holds no continued records: tuning needs the scene rule's own trajectory")
     base = scene.make_settling()

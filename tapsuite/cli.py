@@ -12,7 +12,8 @@
     tapsuite compare A.h5 B.h5 [C.h5 ...] -o DIR [--force] [-q]   # engine-vs-engine report(s) (validation.compare)
     tapsuite sweep SCENE -o DIR [--force|--resume] [-q]  # speed/accuracy sweep (validation.sweep)
     tapsuite calibrate lammps SCENE -o DIR [--speeds U1,U2,...] [--elastic-below U]   # e(u) of the DEM contact -> law.toml
-    tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--force] [-q]   # settling study
+    tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--workers W | --scheduler-file PATH]
+                                 [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
     tapsuite verify RESULTS.h5      # integrity (checksums) and completeness of a results file
 
@@ -286,6 +287,14 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--tune", action="store_true",
                     help="no simulation: replay converged rules of other windows and tolerances on the "
                          "folder's records and write tuning.md/.json (cost against accuracy)")
+    sg = st.add_mutually_exclusive_group()
+    sg.add_argument("--workers", type=int, default=None,
+                    help="run the records in W local worker processes (default: one after the other, "
+                         "in this process)")
+    sg.add_argument("--scheduler", metavar="ADDRESS", help="run the records on a Dask scheduler, e.g. tcp://host:8786")
+    sg.add_argument("--scheduler-file", metavar="PATH", help=SCHEDULER_FILE_HELP)
+    st.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
+                    help="how long to wait for the Dask scheduler (default 30)")
     st.add_argument("--force", action="store_true",
                     help="start the study again (default: continue the study in the folder); the old "
                          "folder is replaced only when the new study is complete")
@@ -644,6 +653,10 @@ def _cmd_settle(args, argv) -> int:
     bad = [a for a in amps if not (math.isfinite(a) and a >= 0)]
     if bad:
         raise ValueError(f"--amplitudes must be >= 0, got {bad[0]:g}")
+    if args.workers is not None and args.workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    if not args.connect_timeout > 0:
+        raise ValueError(f"--connect-timeout must be > 0 seconds, got {args.connect_timeout}")
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise OutputLocationError(f"-o {out}: exists and is not a directory; -o names the study folder "
@@ -651,8 +664,14 @@ def _cmd_settle(args, argv) -> int:
     log = _log(args.quiet)
 
     def study(folder):
-        run_study(scene, folder, beds=beds, amplitudes=amps, warmup=args.warmup,
-                  factors=tuple(args.factors), log=log, quiet=args.quiet)
+        from edmd.executors import make_executor
+
+        # no flag: the records one after the other here, as before (--workers 0 the same)
+        serial = args.workers is None and not (args.scheduler or args.scheduler_file)
+        with make_executor(workers=args.workers, scheduler=args.scheduler, serial=serial,
+                           timeout=args.connect_timeout, scheduler_file=args.scheduler_file) as ex:
+            run_study(scene, folder, beds=beds, amplitudes=amps, warmup=args.warmup,
+                      factors=tuple(args.factors), log=log, quiet=args.quiet, executor=ex)
         return summarise(folder, scene)
 
     nonempty = out.is_dir() and any(out.iterdir())

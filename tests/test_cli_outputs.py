@@ -216,6 +216,12 @@ def test_settle_refuses_a_folder_that_holds_no_study_and_force_starts_again(run_
     recs = (out / "records.jsonl").read_text()
     rc, err = rc_err(capsys, *args)  # a study there: continued (nothing to do), not refused
     assert rc == 0 and (out / "records.jsonl").read_text() == recs
+    # a third bed on a local pool of two workers continues the same study
+    rc, err = rc_err(capsys, "settle", sc, "-o", out, "--beds", 3, "--amplitudes", 2, "--warmup", 0, "-q",
+                     "--workers", 2)
+    assert rc == 0, err
+    lines = (out / "records.jsonl").read_text().splitlines()
+    assert len(lines) == 3 and (out / "records.jsonl").read_text().startswith(recs)
 
 
 def test_a_killed_commands_staging_folder_is_removed_by_the_next(tmp_path):
@@ -276,6 +282,9 @@ def test_bad_input_exits_2_on_every_subcommand_and_leaves_nothing(run_h5, tmp_pa
         (["sweep", sc, "-o", tmp_path / "s", "--laws", '[{"law": "nope"}]'], "--laws .*nope"),
         (["settle", sc, "-o", afile], "exists and is not a directory"),
         (["settle", sc, "-o", tmp_path / "st", "--amplitudes", "nan"], r"amplitudes\[0\] = NaN: must be finite"),
+        (["settle", sc, "-o", tmp_path / "st", "--workers", -1], "--workers must be >= 0, got -1"),
+        (["settle", sc, "-o", tmp_path / "st", "--scheduler-file", tmp_path / "s.json", "--connect-timeout", 0],
+         "--connect-timeout must be > 0"),
         (["analyze", tmp_path / "none.h5", "-o", tmp_path / "r"], "none.h5 does not exist"),
         (["compare", run_h5 / "run.h5", afile, "-o", tmp_path / "c"], "afile"),
         (["scene", tmp_path / "nope.toml"], "nope.toml"),

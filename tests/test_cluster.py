@@ -120,6 +120,29 @@ def test_scheduler_file_run_and_trajectory_give_the_serial_numbers(tmp_path, sce
     assert r.trajectory_rows(4.0) == 5 and r.completed(2.0).all()
 
 
+def test_a_settling_study_behind_a_scheduler_file_writes_the_serial_records(tmp_path, scene):
+    distributed = pytest.importorskip("distributed")
+    args = ["settle", str(scene), "--beds", "2", "--amplitudes", "2", "--warmup", "0", "-q"]
+    assert main([*args, "-o", str(tmp_path / "serial")]) == 0
+    sf = tmp_path / "scheduler.json"
+    with distributed.LocalCluster(n_workers=1, processes=False, threads_per_worker=1, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=":0",
+                                  scheduler_kwargs={"scheduler_file": str(sf)}):
+        assert main([*args, "-o", str(tmp_path / "dask"), "--scheduler-file", str(sf)]) == 0
+
+    def physics(folder):  # the records less their CPU timings, in (amplitude, bed) order
+        out = []
+        for line in (folder / "records.jsonl").read_text().splitlines():
+            r = json.loads(line)
+            r.pop("rule_cpu")
+            for x in r["plain"] + list(r["reference"].values()):
+                x.pop("cpu")
+            out.append(r)
+        return sorted(out, key=lambda r: (r["amplitude"], r["bed"]))
+
+    assert len(physics(tmp_path / "serial")) == 2 and physics(tmp_path / "dask") == physics(tmp_path / "serial")
+
+
 def test_the_driver_batch_script_runs_the_paper_command_on_a_local_cluster(tmp_path, scene):
     """cluster/driver.sbatch as SLURM would run it, with the launcher's --local instead of
     SLURM jobs: the same launcher, scheduler file and `tapsuite run ... --scheduler-file

@@ -370,6 +370,67 @@ seed = 4
         tune(out, other)
 
 
+def test_a_settling_study_on_a_process_pool_writes_the_serial_records(tmp_path):
+    """Two workers write the same records as one process (less CPU timings), in whatever order
+    they finish, and the summary reads them in (amplitude, bed) order, so it is the same."""
+    import json
+
+    from edmd.executors import PoolExecutor
+    from edmd.scene import Scene
+    from edmd.settle_study import run_study, summarise
+
+    text = """
+[system]
+n_particles = 20
+phi_initial = 0.2
+[restitution]
+law = "power"
+e0 = 0.5
+u0 = 1.0
+p = 2.0
+[preparation]
+equilibration_collisions_per_particle = 10
+settle_time = 6.0
+[settling]
+rule = "converged"
+check_every = 1.0
+window = 2.0
+tolerance = 0.01
+kinetic_energy = 1.0
+[tapping]
+amplitudes = [2.0, 3.0]
+interval = 6.0
+taps = 1
+[ensemble]
+replicas = 3
+seed = 4
+"""
+    scene = Scene.loads(text, source="pool.toml")
+    kw = dict(beds=3, warmup=0, factors=(2.0,), quiet=True, log=lambda m: None)
+    serial = run_study(scene, tmp_path / "serial", **kw)
+    with PoolExecutor(2) as ex:
+        pooled = run_study(scene, tmp_path / "pool", executor=ex, **kw)
+
+    def physics(line):
+        r = json.loads(line)
+        r.pop("rule_cpu")
+        for x in r["plain"] + list(r["reference"].values()):
+            x.pop("cpu")
+        return r
+
+    key = lambda r: (r["amplitude"], r["bed"])  # noqa: E731
+    a = sorted((physics(x) for x in serial.read_text().splitlines()), key=key)
+    b = sorted((physics(x) for x in pooled.read_text().splitlines()), key=key)
+    assert len(a) == 6 and a == b
+    # the summary does not depend on the order the records finished in
+    shuffled = pooled.read_text().splitlines()[::-1]
+    pooled.write_text("\n".join(shuffled) + "\n")
+    sa, sb = summarise(tmp_path / "serial", scene), summarise(tmp_path / "pool", scene)
+    assert sa["amplitudes"].keys() == sb["amplitudes"].keys()
+    for amp in sa["amplitudes"]:
+        assert sa["amplitudes"][amp]["comparisons"] == sb["amplitudes"][amp]["comparisons"]
+
+
 def test_a_replayed_rule_stops_where_the_live_rule_stops_on_the_same_tapped_bed():
     # tune() judges other converged rules by replaying them on a study's recorded plain wait;
     # that is exact only if the replay stops at the sample, and with the volumes, of the live rule
