@@ -30,6 +30,7 @@ from analysis.convergence import mean_se
 from analysis.settling import compare_paired, plot_settling
 from edmd import schema as _schema
 from edmd.ensemble import prepare_scene_bed
+from edmd.executors import SerialExecutor
 from edmd.interrupts import sigint_flag
 from edmd.protocol import run_taps
 from edmd.scene import Scene, replica_seed
@@ -147,8 +148,6 @@ def run_study(scene: Scene, out: str | os.PathLike, *, beds: int, amplitudes=Non
     it finishes. None runs them here, one after the other. A record is the same whichever
     runs it (its CPU seconds are its worker's)."""
     from tqdm import tqdm
-
-    from edmd.executors import SerialExecutor
 
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
