@@ -14,7 +14,8 @@ replicas' spread is bounded (its upper bound at 1 - 0.05 / k over the k amplitud
 claim) below the spread at which the paper's own test would reject only 5 % of the time
 (PAPER_GAP_BAR_SD); claim 2 never fails, and 3b is never judged, on equilibrium steps found
 at a KS resolution coarser than I_RESOLVED_EPS; 3b compares only equal replica counts
-(`tapsuite analyze --common-replicas`), and I's error is floored at one tap; claim 3a is the
+(`tapsuite analyze --common-replicas`), and I's error is floored at one tap; claim 5 fails
+only at the size where the paper's curvature is detectable (EDWARDS_CURVATURE_REPLICAS); claim 3a is the
 weighted least-squares slope of <V>(A) (Spearman beside it: with six amplitudes one
 neighbour swap already misses p = 0.01); 4b orders spreads only by non-overlapping intervals.
 
@@ -126,8 +127,10 @@ def narrowing(ensemble, invariant_tap: int, *, seed: int = SEED, resamples: int 
     ratio = float(np.std(x1, ddof=1) / np.std(x0, ddof=1))
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(x0), size=(resamples, len(x0)))
-    boot = np.std(x1[idx], axis=1, ddof=1) / np.std(x0[idx], axis=1, ddof=1)
-    return ratio, float(np.std(boot, ddof=1)), len(x0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a resample of one repeated bed has sd 0
+        boot = np.std(x1[idx], axis=1, ddof=1) / np.std(x0[idx], axis=1, ddof=1)
+    boot = boot[np.isfinite(boot)]
+    return ratio, (float(np.std(boot, ddof=1)) if len(boot) > 1 else math.nan), len(x0)
 
 
 def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> list[Claim]:
@@ -348,7 +351,8 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
                                                  f"consistent, but a gap up to "
                                                  f"{f'{bounds[pa]:.2g}' if bounds[pa] is not None else 'n/a'} sd is allowed "
                                                  f"(to fail the claim: bounded below {PAPER_GAP_BAR_SD:.2g} sd, "
-                                                 "where the paper's test would reject 5 % of the time)")
+                                                 "where the paper's test would reject 5 % of the time"
+                                                 + _to_bound(res[pa], bounds[pa], PAPER_GAP_BAR_SD) + ")")
                            for pa in NONERGODIC if words[pa] != "nonergodic")
     out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in NONERGODIC), v4a, need4a))
@@ -363,9 +367,11 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         v4c, need4c = FAILS, ""
     else:
         v4c = UNDECIDED
+        sizes = "; ".join(f"{m.label(pa)}{_to_bound(res[pa], bounds[pa], tol)}" for pa in ERGODIC
+                          if res[pa] is not None and not bounded[pa])
         need4c = (f"power: the spread bounded below {tol:.2g} sd at both amplitudes ({PAPER_GAP_BAR_SD:.2g} sd, "
                   "where the paper's test would reject 5 % of the time, or the smallest nonergodic spread "
-                  "measured): more replicas or taps")
+                  "measured): more replicas or taps" + (f" ({sizes})" if sizes else ""))
     out.append(Claim("4c", "consistent with ergodic at A = 7.9 and 8.0", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in ERGODIC), v4c, need4c))
 
@@ -392,9 +398,12 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             parts.append(f"{e['amplitudes'][0]:g}/{e['amplitudes'][1]:g}: curvature p = "
                          f"{e.get('f_p_value', float('nan')):.2g}{' (rejects, Holm)' if rej else ''}"
                          + (f", {', '.join(tails)}" if tails else ""))
-        v5 = HOLDS if shape else UNDECIDED
-        need5 = "" if shape else (f"no pair's curvature rejects the line after Holm with a departing tail; at "
-                                  f"this size that cannot exclude the paper's curvature ({lo}-{hi} replicas per amplitude)")
+        n5 = min((int(c["n_replicas"]) for c in conv.values()), default=0)
+        # at the size where the paper's curvature is detectable, no rejection is its absence
+        v5 = HOLDS if shape else FAILS if n5 >= hi else UNDECIDED
+        need5 = "" if shape or n5 >= hi else (
+            f"no pair's curvature rejects the line after Holm with a departing tail; at {n5} replicas that "
+            f"cannot exclude the paper's curvature ({lo}-{hi} replicas per amplitude; at {hi} a non-rejection fails the claim)")
         ours5 = "; ".join(parts)
     else:
         v5, ours5 = UNDECIDED, f"no pair testable ({len(skipped)} skipped: too few counts in the overlap)"
@@ -402,6 +411,16 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     out.append(Claim("5", "the log ratio of neighbouring invariant histograms is linear only locally",
                      "Fig. 5", ours5, v5, need5))
     return out
+
+
+def _to_bound(e: dict | None, b: float | None, target: float) -> str:
+    """The replicas at which a spread bounded at ``b`` would be bounded at ``target``: the bound
+    shrinks about as 1 / sqrt(replicas) at fixed taps (the replicas' averages are its samples),
+    so R' ~ R (b / target)^2; an estimate, for a spread that stays as measured."""
+    r = (e or {}).get("replicas")
+    if b is None or not (math.isfinite(b) and b > 0) or not r or not target > 0:
+        return ""
+    return f": ~{math.ceil(int(r) * (b / target) ** 2)} replicas at these taps"
 
 
 def _gap_grows(res: dict, m, use_rep: bool) -> tuple[str, str, str]:

@@ -31,6 +31,7 @@ LABELS: dict[str, str] = {
     "c_method": "c(α) determination",
     "bins": "Edwards histogram bins",
     "min_count": "fewest counts per Edwards bin",
+    "replica_burn_in": "replica test's burn-in, at least (taps; none: I(A) + 1)",
     "measured": "measurements",
     "unsettled": "measured unsettled (reached the interval cap)",
     "unsettled_fraction": "fraction measured unsettled",

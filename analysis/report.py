@@ -69,8 +69,12 @@ def _key(a) -> str:
 
 
 def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=None,
-            edwards_pairs=None, bins="fd", min_count=20, bootstrap=200):
+            edwards_pairs=None, bins="fd", min_count=20, bootstrap=200, replica_burn_in=None):
     """Run every analysis on loaded data; returns (summary dict, objects for the figures).
+
+    ``replica_burn_in``: the test across replicas starts no earlier than this tap (and never
+    before I(A) + 1): a burn-in fixed before the data, for ensembles whose I(A) is found at a
+    coarse KS resolution and may come while the replicas still relax (None: I(A) + 1).
 
     ``bootstrap``: resamples of the replica bootstrap of I(A) (0: none); each amplitude's
     summary then has I_se, I_interval, ... and, from the second amplitude on,
@@ -126,7 +130,7 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
             erg_settings[a] = b
         except ValueError as exc:
             notes.append(f"ergodicity at A={a:g} skipped: {exc}")
-    rep = _replica_ergodicity(data, conv, alpha, notes)
+    rep = _replica_ergodicity(data, conv, alpha, notes, replica_burn_in)
     if edwards_pairs is None:
         amps = sorted(conv)
         edwards_pairs = list(zip(amps[:-1], amps[1:]))
@@ -149,7 +153,8 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
         "box_lengths": list(data.box_lengths) if data.box_lengths else None,
         "scene_text": data.scene_text,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "settings": {"K": K, "alpha": alpha, "c_method": c_method, "bins": bins, "min_count": min_count},
+        "settings": {"K": K, "alpha": alpha, "c_method": c_method, "bins": bins, "min_count": min_count,
+                     "replica_burn_in": replica_burn_in},
         "amplitudes": sorted(conv),
         "convergence": {_key(a): c.summary() for a, c in conv.items()},  # + I_vs_previous_amplitude below
         "ergodicity": {_key(a): {**r.summary(), "burn_in": erg_settings[a]} for a, r in erg.items()},
@@ -175,11 +180,12 @@ def analyze(data: VolumeData, *, K=25, alpha=0.01, c_method="paper", burn_in=Non
     return json_safe(summary), {"conv": conv, "erg": erg, "edw": edw}
 
 
-def _replica_ergodicity(data, conv, alpha, notes) -> dict:
+def _replica_ergodicity(data, conv, alpha, notes, replica_burn_in=None) -> dict:
     """Per amplitude, the continued replicas as trajectories (analysis.replica_ergodicity),
     from tap I(A) + 1 on (past the equilibrium step), or from the middle tap when the ensemble
-    has not converged; replicas still relaxing there are caught by the test's stationarity
-    check ("cannot tell"), most of the time (docs/analysis.md)."""
+    has not converged; with ``replica_burn_in`` K, from tap K on unless I(A) + 1 is later.
+    Replicas still relaxing there are caught by the test's stationarity check ("cannot
+    tell"), most of the time (docs/analysis.md)."""
     out = {}
     for a, c in sorted(conv.items()):
         e = np.asarray(data.ensembles[a], dtype=np.float64)
@@ -189,6 +195,11 @@ def _replica_ergodicity(data, conv, alpha, notes) -> dict:
             b, origin = c.I + 1, "I(A) + 1"
         else:
             b, origin = (taps + 1) // 2, "half the taps (the ensemble has not converged)"
+        if replica_burn_in is not None:
+            if int(replica_burn_in) >= b:
+                b, origin = int(replica_burn_in), "--replica-burn-in"
+            else:
+                origin += f" (later than --replica-burn-in {int(replica_burn_in)})"
         try:
             res = replica_ergodicity(e, burn_in=b, alpha=alpha, amplitude=a)
         except ValueError as exc:
@@ -416,7 +427,7 @@ def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha:
                  c_method: str = "paper", n_particles: int | None = None, trajectory_csv=None,
                  burn_in: int | None = None, edwards_pairs=None, bins="fd", min_count: int = 20,
                  fig1_amplitude=None, histogram_taps=None, title: str | None = None,
-                 bootstrap: int = 200) -> dict:
+                 bootstrap: int = 200, replica_burn_in: int | None = None) -> dict:
     """Analyse ``source`` (a path or a VolumeData) and write the report into ``outdir``.
 
     Writes report.html (figures embedded), report.md, summary.json, figN_*.png/svg.
@@ -427,7 +438,8 @@ def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha:
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     summary, objs = analyze(data, K=K, alpha=alpha, c_method=c_method, burn_in=burn_in, bootstrap=bootstrap,
-                            edwards_pairs=edwards_pairs, bins=bins, min_count=min_count)
+                            edwards_pairs=edwards_pairs, bins=bins, min_count=min_count,
+                            replica_burn_in=replica_burn_in)
     figs = _figures(data, objs, out, fig1_amplitude, histogram_taps)
     summary["figures"] = {name: {k: Path(p).name for k, p in d.items()} for name, d in figs.items()}
     title = title or f"tapsuite analysis: {Path(data.source).name}"

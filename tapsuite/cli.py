@@ -209,6 +209,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="spheres per packing, for <phi> from CSV/NPZ volumes")
     a.add_argument("--burn-in", type=int, default=None,
                    help="trajectory taps to skip (default: the stored scene's, else I(A) + 1)")
+    a.add_argument("--replica-burn-in", type=int, default=None, metavar="K",
+                   help="the test across replicas starts at tap K, or at I(A) + 1 if that is later "
+                        "(default: I(A) + 1); fix it before the data where I(A) is found coarsely")
     a.add_argument("-K", type=int, default=25, help="largest tap lag k of the convergence test")
     a.add_argument("--alpha", type=float, default=0.01, help="KS significance level (default 0.01)")
     a.add_argument("--c-method", choices=C_METHODS, default="paper",
@@ -479,6 +482,8 @@ def _cmd_analyze(args, argv) -> int:
         raise ValueError(f"--n-particles must be a positive number of spheres, got {args.n_particles}")
     if args.burn_in is not None and args.burn_in < 0:
         raise ValueError(f"--burn-in must be >= 0 taps, got {args.burn_in}")
+    if args.replica_burn_in is not None and args.replica_burn_in < 0:
+        raise ValueError(f"--replica-burn-in must be >= 0 taps, got {args.replica_burn_in}")
     if args.K < 1:
         raise ValueError(f"-K must be >= 1, got {args.K}")
     _check_alpha(args.alpha, args.c_method)
@@ -495,7 +500,7 @@ def _cmd_analyze(args, argv) -> int:
         pairs = _edwards_pairs(args.edwards_pairs, data.amplitudes)
         summary = write_report(data, work, burn_in=args.burn_in, K=args.K, alpha=args.alpha,
                                c_method=args.c_method, bins=args.bins, min_count=args.min_count,
-                               edwards_pairs=pairs)
+                               edwards_pairs=pairs, replica_burn_in=args.replica_burn_in)
     for w in summary.get("warnings", ()):
         print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     _final(f"tapsuite: report written to {Path(args.output) / 'report.html'}")

@@ -1,6 +1,7 @@
 """The paper's claims judged from a summary: each verdict reached when the numbers say so,
 the sizes that would decide, the amplitude map, and the real summary's keys."""
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -96,6 +97,8 @@ def test_consistent_without_power_is_not_ergodic():
                                               within_fraction=3.0)     # a weak non-rejection
     c4a = {c.id: c for c in judge(s, _ensembles())}["4a"]
     assert c4a.verdict == UNDECIDED and "a gap up to" in c4a.to_decide
+    assert re.search(r"~\d+ replicas at these taps", c4a.to_decide), c4a.to_decide
+    assert re.search(r"~\d+ replicas at these taps", cl["4c"].to_decide), cl["4c"].to_decide
     # the same non-rejection with quiet batches bounds the gap where the paper's test would
     # reject 5 % of the time: fails
     s["replica_ergodicity"][repr(4.5)]["within_fraction"] = 0.2
@@ -136,6 +139,11 @@ def test_wide_errors_cannot_decide_and_say_what_would():
     assert cl["3b"].verdict == UNDECIDED and "replicas" in cl["3b"].to_decide
     assert cl["2"].verdict == UNDECIDED                     # 164 - 3 is within 1.96 x 80
     assert cl["5"].verdict == UNDECIDED and "5000-10000" in cl["5"].to_decide
+    # at the size where the paper's curvature is detectable, no rejection fails claim 5
+    big = _summary(edwards="linear")
+    for c in big["convergence"].values():
+        c["n_replicas"] = 10000
+    assert {c.id: c.verdict for c in judge(big, _ensembles())}["5"] == FAILS
     # narrowing hidden by too few replicas: the sd ratio's error straddles 1
     few = {a: e[:6] for a, e in _ensembles(seed=3).items()}
     c1 = judge(_summary(), few)[0]

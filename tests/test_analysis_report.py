@@ -11,7 +11,7 @@ import pytest
 
 from analysis.io import VolumeData
 from analysis.render import label
-from analysis.report import FIGURES, write_report
+from analysis.report import FIGURES, analyze, write_report
 from analysis.store import ResultsStore
 from report_browser import layout, screenshot
 from tiny_scene import ar1
@@ -282,3 +282,23 @@ def test_replicas_that_keep_their_own_averages_are_reported_as_disagreeing(tmp_p
     md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
     assert "| replica averages disagree (F = " in md and "Across the ensemble's replicas" in md
     assert not any(n.startswith("Fig. 4") for n in s["notes"])   # shown: no "too small" note
+
+
+def test_a_replica_burn_in_fixed_in_advance_moves_the_test_past_a_transient(tmp_path):
+    """Replicas that relax for 150 taps (a drift the coarse convergence test at 40 replicas
+    does not resolve) and are stationary after: from I(A) + 1 the test sees the drift, from a
+    burn-in of 200 fixed in advance it sees the stationary part only; a burn-in earlier than
+    I(A) + 1 leaves I(A) + 1 in charge, and the summary records which rule set the start."""
+    rng = np.random.default_rng(11)
+    taps = np.arange(401)
+    relax = 3.0 * np.exp(-taps / 50.0)  # every replica still compacting over the first ~150 taps
+    v = 50 + relax + _ar(rng, (40, 401), 0.5)
+    d = VolumeData(source="relax.npz", measure="volume", amplitudes=[1.0], ensembles={1.0: v})
+    late = analyze(d, K=10, bootstrap=0, replica_burn_in=200)[0]
+    r = late["replica_ergodicity"]["1.0"]
+    assert r["burn_in"] == 200 and r["burn_in_from"] == "--replica-burn-in" and r["taps"] == 201
+    assert late["settings"]["replica_burn_in"] == 200
+    default = analyze(d, K=10, bootstrap=0)[0]["replica_ergodicity"]["1.0"]
+    assert default["burn_in_from"] == "I(A) + 1" and default["burn_in"] < 200
+    early = analyze(d, K=10, bootstrap=0, replica_burn_in=0)[0]["replica_ergodicity"]["1.0"]
+    assert early["burn_in"] == default["burn_in"] and "later than --replica-burn-in 0" in early["burn_in_from"]

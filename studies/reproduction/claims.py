@@ -1,6 +1,6 @@
 """The verdicts table of studies/reproduction/README.md, from the committed stores and reports.
 
-    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force --common-replicas
+    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force --common-replicas --replica-burn-in 125
     python studies/reproduction/claims.py            # writes claims-n250.md/.json, updates README
 
 Each store's claims are judged by analysis.claims on its report's summary.json and its
@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+
+import numpy as np
 
 from analysis.claims import claims_markdown, judge
 from analysis.io import load_volumes
@@ -28,7 +30,15 @@ def main() -> None:
             blocks.append(f"**{name}**: no store or report yet.")
             continue
         s = json.loads(summary.read_text())
-        data = load_volumes(store, measure=s.get("measure", "volume"))   # the measure the report judged
+        # the measure the report judged, and its replicas: the README's analyze commands pass
+        # --common-replicas, so the claims read the same replicas (claim 1's narrowing among them)
+        data = load_volumes(store, measure=s.get("measure", "volume"), common_replicas=True)
+        for a, e in data.ensembles.items():
+            n, have = s["convergence"].get(repr(float(a)), {}).get("n_replicas"), int(np.isfinite(e).all(axis=1).sum())
+            if n != have:
+                raise SystemExit(f"claims.py: {summary} judged {n} replicas at A = {a:g}, the store's common "
+                                 f"replicas are {have}: regenerate the report with the README's "
+                                 f"`tapsuite analyze ... --common-replicas` command first")
         claims = judge(s, data.ensembles, amplitude_factor=factor)
         table = claims_markdown(claims)
         (HERE / f"claims-{name}.md").write_text(table + "\n")
