@@ -209,5 +209,5 @@ def run_taps(sim: Simulation, amplitude: float, *, taps: int, interval: float, l
         seen = settling.settle(sim, interval)
         measure(k, seen.events, seen.elapsed, seen.settled)
         if progress is not None:
-            progress(k, events)
+            progress(k, seen.events)
     return series

@@ -64,6 +64,13 @@ def test_prepared_bed_is_deterministic_in_the_seed():
     assert not np.array_equal(a.volumes, c.volumes)
 
 
+def test_progress_is_called_after_every_tap_with_its_events():
+    seen = []
+    s = run_taps(prepare_bed(120, 0.2, restitution=LAW, seed=5, settle_time=10.0), 6.0, taps=3, interval=5.0,
+                 progress=lambda k, events: seen.append((k, events)))
+    assert seen == [(k, int(s.events[k])) for k in (1, 2, 3)] and all(e > 0 for _, e in seen)
+
+
 def test_zero_amplitude_tap_is_a_no_op():
     sim = prepare_bed(120, 0.2, restitution=LAW, seed=8, settle_time=20.0)
     twin = Simulation.from_state(sim.state(), box=sim.box, wall=True, gravity=1.0, restitution=LAW)
