@@ -292,6 +292,21 @@ def render_markdown(result: dict) -> str:
                          f"{c['tolerance']:.3g} ({c['tolerance_kind']}) | {c['mean_verdict']} | "
                          f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}) | **{c['verdict']}** | "
                          f"{c['beds_to_tell'] or ''} |")
+    shorter = [f"{f:g}x" for f in result["factors"] if f"{f:g}x" != ref]
+    for fk in shorter:  # the shorter waits too: how the rule's offset grows towards the reference
+        lines += ["", f"The rule against the {fk} wait (the same beds; the reference above is the {ref} wait):", "",
+                  f"| A | measure | rule - plain {fk} (± s.e.) | relative | mean | KS p (critical D) | verdict |",
+                  "|---|---|---|---|---|---|---|"]
+        for a, e in result["amplitudes"].items():
+            comp = e["comparisons"].get(fk, {})
+            for k, m in enumerate(MEASURES):
+                c = comp.get(m)
+                if c is None:
+                    continue
+                lines.append(f"| {a if k == 0 else ''} | {'V' if m == 'volumes' else 'bulk V'} | "
+                             f"{c['difference']:+.3g} ± {c['difference_error']:.2g} | "
+                             f"{100 * c['relative_difference']:+.2f} % | {c['mean_verdict']} | "
+                             f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}) | **{c['verdict']}** |")
     lines += ["", "What the old fixed intervals measured: the plain wait at t = 15 and 20 after the tap, "
               f"relative to the plain wait of {ref} the rule's time on the same bed (mean ± s.e. over beds, "
               "%; a lower bound where the bed was still compacting at the reference):", "",
