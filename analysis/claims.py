@@ -221,7 +221,9 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         sxx = float(np.sum(w * (x - xm) ** 2))
         slope = float(np.sum(w * (x - xm) * y) / sxx)
         slope_se = 1.0 / math.sqrt(sxx)
-        z3 = Z
+        # two amplitudes: the slope's error comes from the replicas' own errors, each from n3
+        # replicas: Student t with n3 - 1 degrees of freedom rather than the normal's 1.96
+        z3 = float(stats.t.ppf(0.975, n3 - 1)) if n3 >= 2 else math.inf
         if len(amps) >= 3:
             # scatter about the line beyond the errors widens the slope's error; and the weights
             # come from a few replicas each: Student t with k - 2 degrees of freedom
@@ -470,4 +472,49 @@ def claims_markdown(claims: list[Claim]) -> str:
     for c in claims:
         cells = [c.id, c.claim, c.paper, c.ours, f"**{c.verdict}**", c.to_decide]
         lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
+    return "\n".join(lines)
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def setup_differences(setups: dict[str, dict]) -> list[str]:
+    """The settings (dotted keys of each run's scene, plus anything else the caller adds, e.g.
+    the amplitude factor) that differ between the runs, as "key: run1 value, run2 value" lines;
+    names and descriptions are left out. A comparison of runs that differ in setup says so."""
+    flat = {name: _flatten(d) for name, d in setups.items()}
+    keys = sorted(set().union(*flat.values()) - {"name", "description"})
+    lines = []
+    for k in keys:
+        vals = [flat[n].get(k, "(none)") for n in flat]
+        if any(v != vals[0] for v in vals[1:]):
+            lines.append(f"{k}: " + ", ".join(f"{n} {v!r}" for n, v in zip(flat, vals)))
+    return lines
+
+
+def finite_size_markdown(claims_by_run: dict[str, list[Claim]], setups: dict[str, dict]) -> str:
+    """Claim by claim, each run's verdict side by side (a claim that holds at one size and not
+    at another is a finding), then every setting in which the runs differ."""
+    runs = list(claims_by_run)
+    ids = []
+    for cl in claims_by_run.values():
+        ids += [c.id for c in cl if c.id not in ids]
+    by = {r: {c.id: c for c in cl} for r, cl in claims_by_run.items()}
+    lines = ["| # | claim | " + " | ".join(runs) + " |", "|---|---|" + "---|" * len(runs)]
+    for i in ids:
+        name = next(by[r][i].claim for r in runs if i in by[r])
+        lines.append(f"| {i} | {name.replace('|', '/')} | "
+                     + " | ".join(f"**{by[r][i].verdict}**" if i in by[r] else "not run" for r in runs) + " |")
+    diff = setup_differences(setups)
+    lines += ["", "The runs differ in setup, so a verdict that changes between them may come from any of these, "
+              "not from the bed size alone:" if diff else "The runs share every setting but their size.", ""]
+    lines += [f"- {d}" for d in diff]
     return "\n".join(lines)

@@ -209,3 +209,19 @@ def test_claim_4b_is_not_judged_from_a_replica_test_that_could_not_tell():
     s["replica_ergodicity"][repr(6.5)]["verdict"] = "cannot tell: the replicas still drift within the 200 taps"
     c = {c.id: c for c in judge(s, _ensembles())}["4b"]
     assert c.verdict == UNDECIDED and "cannot tell" in c.to_decide
+
+
+def test_the_finite_size_table_puts_the_verdicts_side_by_side_and_names_every_setup_difference():
+    from analysis.claims import Claim, finite_size_markdown
+
+    a = [Claim("1", "narrows", "Fig. 1", "", HOLDS), Claim("3a", "<V> grows", "Fig. 3", "", FAILS)]
+    b = [Claim("1", "narrows", "Fig. 1", "", NOT_RUN), Claim("3a", "<V> grows", "Fig. 3", "", HOLDS)]
+    setups = {"N = 250": {"system": {"n_particles": 250}, "tapping": {"taps": 250}, "amplitude factor": 0.8,
+                          "name": "x"},
+              "N = 1000": {"system": {"n_particles": 1000}, "tapping": {"taps": 80}, "amplitude factor": 1.0,
+                           "name": "y"}}
+    md = finite_size_markdown({"N = 250": a, "N = 1000": b}, setups)
+    assert "| 3a | <V> grows | **fails** | **holds** |" in md and "| 1 | narrows | **holds** | **not run** |" in md
+    assert "- tapping.taps: N = 250 250, N = 1000 80" in md and "- amplitude factor:" in md and "name" not in md
+    same = finite_size_markdown({"a": a, "b": a}, {"a": {"k": 1}, "b": {"k": 1}})
+    assert "share every setting" in same

@@ -12,10 +12,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10 (pyproject: tomli there)
+    import tomli as tomllib
+
 import numpy as np
 
-from analysis.claims import claims_markdown, judge
+from analysis.claims import claims_markdown, finite_size_markdown, judge
 from analysis.io import load_volumes
+from analysis.store import open_results
 
 HERE = Path(__file__).resolve().parent
 RUNS = {"n250": 0.80, "n1000": 1.0}
@@ -23,7 +29,7 @@ BEGIN, END = "<!-- claims:begin -->", "<!-- claims:end -->"
 
 
 def main() -> None:
-    blocks = []
+    blocks, judged, setups = [], {}, {}
     for name, factor in RUNS.items():
         store, summary = HERE / f"{name}.h5", HERE / f"report-{name}" / "summary.json"
         if not (store.exists() and summary.exists()):
@@ -40,12 +46,22 @@ def main() -> None:
                                  f"replicas are {have}: regenerate the report with the README's "
                                  f"`tapsuite analyze ... --common-replicas` command first")
         claims = judge(s, data.ensembles, amplitude_factor=factor)
+        label = f"N = {s['n_particles']}"
+        judged[label] = claims
+        scene = tomllib.loads(open_results(store).scene_text)
+        setups[label] = {**scene, "amplitude factor": factor,
+                         "replicas judged": sorted({int(v["n_replicas"]) for v in s["convergence"].values()}),
+                         "replica test burn-in (--replica-burn-in)": s["settings"].get("replica_burn_in")}
         table = claims_markdown(claims)
         (HERE / f"claims-{name}.md").write_text(table + "\n")
         (HERE / f"claims-{name}.json").write_text(json.dumps([c.to_dict() for c in claims], indent=1) + "\n")
         done = {float(k): v["n_replicas"] for k, v in s["convergence"].items()}
         blocks.append(f"**{name}** (amplitude factor {factor:g}; replicas used per amplitude: "
                       + ", ".join(f"{a:g}: {n}" for a, n in sorted(done.items())) + ")\n\n" + table)
+    if len(judged) > 1:  # finite size as a result: the claims side by side, with every setup difference
+        table = finite_size_markdown(judged, setups)
+        (HERE / "claims-finite-size.md").write_text(table + "\n")
+        blocks.append("**Finite size** (each run's verdict, claim by claim)\n\n" + table)
     readme = HERE / "README.md"
     text = readme.read_text()
     i, j = text.index(BEGIN) + len(BEGIN), text.index(END)

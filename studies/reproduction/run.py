@@ -31,6 +31,7 @@ from pathlib import Path
 
 from analysis.io import ensemble_progress
 from analysis.store import open_results
+from edmd._core import Engine
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -53,6 +54,24 @@ def store_state(path: Path) -> dict:
     except Exception as exc:  # noqa: BLE001 - the log line must be written whatever the store says
         return {"units": 0, "taps": 0, "events": 0, "created": None, "error": f"{type(exc).__name__}: {exc}"}
     return ensemble_progress(r)
+
+
+def host() -> dict:
+    """What the run's CPU seconds are seconds of: the CPU model, the commit, and whether the
+    engine runs the paired pair kernel (docs/performance.md); the shared machine's host and
+    the engine have both changed during the study."""
+    model = None
+    try:
+        model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo", encoding="utf-8")
+                      if line.startswith("model name")), None)
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                                check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    return {"cpu_model": model, "commit": commit, "paired_kernel": bool(Engine.paired_available())}
 
 
 def first_replicas_done(path: Path, replicas: int) -> bool:
@@ -112,7 +131,7 @@ def main(argv=None) -> int:
     line = {"part": args.part, "scene": scene, "store": store, "start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start)),
             "wall_seconds": round(time.time() - start, 1), "cpu_seconds": round(usage.ru_utime + usage.ru_stime, 2),
             "workers": args.workers, "replicas_planned": target, "stopped_at_target": at_target,
-            "returncode": rc, "before": before, "after": after}
+            "returncode": rc, "before": before, "after": after, **host()}
     LOG.parent.mkdir(parents=True, exist_ok=True)
     with LOG.open("a") as f:
         f.write(json.dumps(line) + "\n")
