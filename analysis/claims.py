@@ -32,6 +32,7 @@ import numpy as np
 from scipy import stats
 
 from analysis.exact import spearman_exact
+from analysis.render import flatten
 from analysis.replica_ergodicity import spread_bound
 from analysis.scope import EDWARDS_CURVATURE_REPLICAS, I_RESOLVED_EPS, RESOLVED_EPS, replicas_for_eps
 
@@ -475,22 +476,11 @@ def claims_markdown(claims: list[Claim]) -> str:
     return "\n".join(lines)
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def setup_differences(setups: dict[str, dict]) -> list[str]:
     """The settings (dotted keys of each run's scene, plus anything else the caller adds, e.g.
     the amplitude factor) that differ between the runs, as "key: run1 value, run2 value" lines;
     names and descriptions are left out. A comparison of runs that differ in setup says so."""
-    flat = {name: _flatten(d) for name, d in setups.items()}
+    flat = {name: flatten(d) for name, d in setups.items()}
     keys = sorted(set().union(*flat.values()) - {"name", "description"})
     lines = []
     for k in keys:

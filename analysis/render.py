@@ -32,9 +32,22 @@ from analysis.labels import ERRORS, KINDS, LABELS, SECTIONS
 
 __all__ = ["format_value", "format_quantity", "label", "humanize", "error_key", "Cell", "Table",
            "Figure", "Section", "kv_table", "columns_table", "scene_view", "figure", "render",
-           "TEMPLATES", "verdict_class", "json_safe"]
+           "TEMPLATES", "verdict_class", "json_safe", "flatten"]
 
 TEMPLATES = Path(__file__).with_name("templates")
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """A nested settings dict (a parsed scene) as one level of dotted keys: {"a": {"b": 1}} ->
+    {"a.b": 1}, for listing the settings in which two runs differ."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
 
 
 def json_safe(o):

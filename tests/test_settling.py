@@ -296,11 +296,8 @@ seed = 1
     assert "> **Warnings**" in md and md.index("27 of 27") < md.index("**Contents**")
 
 
-def test_the_settling_study_records_resumes_and_refuses_another_scene(tmp_path):
-    from edmd.scene import Scene
-    from edmd.settle_study import run_study, summarise
-
-    text = """
+#: A small converged-rule scene for the settling-study tests (20 spheres, 3 beds).
+STUDY_SCENE = """
 [system]
 n_particles = 20
 phi_initial = 0.2
@@ -326,6 +323,24 @@ taps = 1
 replicas = 3
 seed = 4
 """
+
+
+def _physics(line: str) -> dict:
+    """A study record less its CPU timings: what must be the same however it was computed."""
+    import json
+
+    r = json.loads(line)
+    r.pop("rule_cpu")
+    for x in r["plain"] + list(r["reference"].values()):
+        x.pop("cpu")
+    return r
+
+
+def test_the_settling_study_records_resumes_and_refuses_another_scene(tmp_path):
+    from edmd.scene import Scene
+    from edmd.settle_study import run_study, summarise
+
+    text = STUDY_SCENE
     scene = Scene.loads(text, source="study.toml")
     out = tmp_path / "study"
     kw = dict(beds=3, warmup=0, factors=(2.0,), quiet=True, log=lambda m: None)
@@ -335,15 +350,7 @@ seed = 4
     records.write_text("\n".join(lines[:2]) + "\n")  # as if killed after two records
     run_study(scene, out, **kw)
     again = records.read_text().splitlines()
-    def physics(line):  # a record less its CPU timings
-        import json
-
-        r = json.loads(line)
-        r.pop("rule_cpu")
-        for x in r["plain"] + list(r["reference"].values()):
-            x.pop("cpu")
-        return r
-
+    physics = _physics
     assert len(again) == 3 and again[:2] == lines[:2]
     assert physics(again[2]) == physics(lines[2])  # the same record, recomputed bitwise
     import json
@@ -379,45 +386,14 @@ def test_a_settling_study_on_a_process_pool_writes_the_serial_records(tmp_path):
     from edmd.scene import Scene
     from edmd.settle_study import run_study, summarise
 
-    text = """
-[system]
-n_particles = 20
-phi_initial = 0.2
-[restitution]
-law = "power"
-e0 = 0.5
-u0 = 1.0
-p = 2.0
-[preparation]
-equilibration_collisions_per_particle = 10
-settle_time = 6.0
-[settling]
-rule = "converged"
-check_every = 1.0
-window = 2.0
-tolerance = 0.01
-kinetic_energy = 1.0
-[tapping]
-amplitudes = [2.0, 3.0]
-interval = 6.0
-taps = 1
-[ensemble]
-replicas = 3
-seed = 4
-"""
+    text = STUDY_SCENE.replace("amplitudes = [2.0]", "amplitudes = [2.0, 3.0]")
     scene = Scene.loads(text, source="pool.toml")
     kw = dict(beds=3, warmup=0, factors=(2.0,), quiet=True, log=lambda m: None)
     serial = run_study(scene, tmp_path / "serial", **kw)
     with PoolExecutor(2) as ex:
         pooled = run_study(scene, tmp_path / "pool", executor=ex, **kw)
 
-    def physics(line):
-        r = json.loads(line)
-        r.pop("rule_cpu")
-        for x in r["plain"] + list(r["reference"].values()):
-            x.pop("cpu")
-        return r
-
+    physics = _physics
     key = lambda r: (r["amplitude"], r["bed"])  # noqa: E731
     a = sorted((physics(x) for x in serial.read_text().splitlines()), key=key)
     b = sorted((physics(x) for x in pooled.read_text().splitlines()), key=key)

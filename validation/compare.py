@@ -63,7 +63,7 @@ from analysis.convergence import mean_se, replica_means
 from analysis.exact import spearman_exact
 from analysis.io import settling_counts, unsettled_warnings
 from analysis.ks import NO_POWER_EPS, POWER, eps_star, ks_distance, ks_has_power
-from analysis.render import (Cell, Section, Table, columns_table, figure, format_quantity, format_value,
+from analysis.render import (Cell, flatten, Section, Table, columns_table, figure, format_quantity, format_value,
                              json_safe, kv_table, label, render, scene_view)
 from analysis.store import open_results
 from edmd.snapshots import snapshot_dir_for
@@ -94,17 +94,6 @@ class SceneMismatch(ValueError):
     """The two stores hold different scenes (the message names every difference)."""
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def _parse_scene(text: str):
     try:
         return tomllib.loads(text)
@@ -132,7 +121,7 @@ def scene_differences(ra, rb) -> tuple[list[str], list[str]]:
         return not any(key == x or key.startswith(x + ".") for x in NOT_PROTOCOL)
 
     parsed = [_parse_scene(r.scene_text) for r in (ra, rb)]
-    flat = [None if sc is None else {k: v for k, v in _flatten(sc).items() if kept(k)} for sc in parsed]
+    flat = [None if sc is None else {k: v for k, v in flatten(sc).items() if kept(k)} for sc in parsed]
     compared = set()
     if not (flat[0] and flat[1]):
         bad = [f"{r.path} ({'not TOML' if f is None else 'no protocol keys'})"
