@@ -56,7 +56,9 @@ def run_scope(summary: dict) -> list[dict]:
                     "to_show": "" if fine else f"about {need} replicas per amplitude resolve a distance of "
                                                 f"{RESOLVED_EPS:g} (the reproduction's ~500 for Fig. 1)"})
         i_err = [c for c in conv.values() if "I_se" in c and c.get("I_se") is not None]
-        f2 = (f"I(A) = " + ", ".join(f"{c.get('I')}" for c in conv.values()) + f" taps at eps* = {eps:.2g}"
+        found = [c.get("I") for c in conv.values()]
+        f2 = ((f"I(A) = " + ", ".join("none" if i is None else f"{i}" for i in found) + f" taps at eps* = {eps:.2g}"
+               if any(i is not None for i in found) else f"no amplitude has an equilibrium step at eps* = {eps:.2g}")
               + (" (bootstrap errors in the table)" if i_err else ""))
         out.append({"figure": "Figs. 2-3 (KS distances, I(A) and <V>(A))", "shown": eps <= I_RESOLVED_EPS,
                     "finding": f2, "to_show": "" if eps <= I_RESOLVED_EPS else
