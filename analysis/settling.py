@@ -47,6 +47,7 @@ class PairedComparison:
     ks_critical: float             # the KS distance the test needs at 1 % for these n (its power)
     verdict: str                   # "passes", "fails", "cannot tell"
     reason: str
+    ks_shape_pvalue: float = math.nan  # KS once the paired median offset is removed: the shapes alone
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -90,13 +91,17 @@ def compare_paired(rule: np.ndarray, reference: np.ndarray) -> PairedComparison:
         gap = abs(tol - abs(diff))
         beds = math.ceil(n * (z * err / gap) ** 2) if gap > 0 else None
     ks = stats.ks_2samp(rule, reference)
+    # a diagnostic beside the verdict, not part of it: whether what KS sees is a common offset
+    # (which the mean test bounds) or a difference of shape
+    shape = stats.ks_2samp(rule - float(np.median(d)), reference)
     ks_crit = float(math.sqrt(-0.5 * math.log(KS_ALPHA / 2.0)) * math.sqrt(2.0 / n))
     said = f"paired difference {diff:+.3g} ± {err:.2g} (s.e.; t = {t:.2f}) against the tolerance {tol:.3g}"
     if mean_verdict == "beyond tolerance" or ks.pvalue < KS_ALPHA:
         verdict = "fails"
         reason = (f"{said}: {mean_verdict}" if mean_verdict == "beyond tolerance"
                   else f"{said}: {mean_verdict}; but KS rejects one distribution (p = {ks.pvalue:.2g}, "
-                       f"D = {ks.statistic:.2f})")
+                       f"D = {ks.statistic:.2f}; with the paired median offset {float(np.median(d)):+.3g} "
+                       f"removed, p = {shape.pvalue:.2g})")
     elif mean_verdict == "within tolerance" and ks_crit >= 1.0:  # no KS distance can reach it
         verdict = "cannot tell"
         reason = (f"{said}: within it, but KS has no power at n = {n} (critical D {ks_crit:.2f} > 1): "
@@ -110,7 +115,8 @@ def compare_paired(rule: np.ndarray, reference: np.ndarray) -> PairedComparison:
                             difference_error=err, relative_difference=diff / mean_ref if mean_ref else math.nan,
                             ensemble_sd=sd, tolerance=tol, tolerance_kind=kind, t_quantile=t, detectable=detectable,
                             beds_to_tell=beds, mean_verdict=mean_verdict, ks_statistic=float(ks.statistic),
-                            ks_pvalue=float(ks.pvalue), ks_critical=ks_crit, verdict=verdict, reason=reason)
+                            ks_pvalue=float(ks.pvalue), ks_critical=ks_crit, verdict=verdict, reason=reason,
+                            ks_shape_pvalue=float(shape.pvalue))
 
 
 def plot_settling(path, curves: dict, marks: dict, *, title: str, rule: str) -> None:

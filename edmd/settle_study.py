@@ -273,10 +273,13 @@ def render_markdown(result: dict) -> str:
              "the mean, sd/4) at Student t 97.5 % (an equivalence test), and KS at 1 % not rejecting; "
              "'beds to tell': beds that would decide an undecided mean at 80 % power. KS has no tolerance: "
              "at 8-10 beds it needs a distance D above the critical one to reject anything, and on a nearly "
-             "degenerate distribution it rejects shifts far below the tolerance.",
+             "degenerate distribution it rejects shifts far below the tolerance. 'KS p, offset removed': KS "
+             "once the paired median difference is taken off the rule's values, a diagnostic beside the "
+             "verdict (not part of it): whether KS sees a common offset, which the mean test bounds, or "
+             "a difference of shape.",
              "", f"| A | beds | settle time (max) | unsettled | CPU s / tap, rule | CPU s, plain {ref} | measure | "
              f"rule - plain {ref} (± s.e.) | relative | tolerance (kind) | mean | KS p (critical D) | verdict | "
-             "beds to tell |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "beds to tell | KS p, offset removed |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for a, e in result["amplitudes"].items():
         comp = e["comparisons"].get(ref, {})
         for k, m in enumerate(MEASURES):
@@ -291,7 +294,7 @@ def render_markdown(result: dict) -> str:
                          f"{c['difference_error']:.2g} | {100 * c['relative_difference']:+.2f} % | "
                          f"{c['tolerance']:.3g} ({c['tolerance_kind']}) | {c['mean_verdict']} | "
                          f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}) | **{c['verdict']}** | "
-                         f"{c['beds_to_tell'] or ''} |")
+                         f"{c['beds_to_tell'] or ''} | {c.get('ks_shape_pvalue', math.nan):.2g} |")
     shorter = [f"{f:g}x" for f in result["factors"] if f"{f:g}x" != ref]
     for fk in shorter:  # the shorter waits too: how the rule's offset grows towards the reference
         lines += ["", f"The rule against the {fk} wait (the same beds; the reference above is the {ref} wait):", "",

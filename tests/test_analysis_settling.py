@@ -56,6 +56,13 @@ def test_ks_sees_a_tiny_shift_of_a_nearly_degenerate_distribution_and_the_report
     c = compare_paired(rule, ref)
     assert c.mean_verdict == "within tolerance"  # +0.03 against 0.37
     assert c.ks_pvalue < 0.01 and c.verdict == "fails" and "KS rejects" in c.reason
+    # what KS sees is the common offset: taken off, the shapes agree (a diagnostic, the verdict stays)
+    assert c.ks_shape_pvalue > 0.5 and "offset +0.03 removed" in c.reason
+    # a difference of shape is not removed with the offset
+    rng = np.random.default_rng(3)
+    wide = rng.normal(100.0, 1.0, 64)
+    c = compare_paired(100.0 + 3.0 * (wide - 100.0), wide)
+    assert c.ks_shape_pvalue < 0.01
 
 
 def test_bad_input_is_named():
