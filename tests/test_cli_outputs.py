@@ -60,14 +60,16 @@ def test_analyze_options_reach_the_analysis(npz, tmp_path, capsys):
     rc, err = rc_err(capsys, "analyze", npz, "-o", tmp_path / "a", "-K", 2)
     assert rc == 0, err
     default = json.loads((tmp_path / "a" / "summary.json").read_text())
-    assert default["settings"] == {"K": 2, "alpha": 0.01, "c_method": "paper", "bins": "fd", "min_count": 20}
+    assert default["settings"] == {"K": 2, "alpha": 0.01, "c_method": "paper", "bins": "fd", "min_count": 20,
+                                   "replica_burn_in": None}
     assert [e["amplitudes"] for e in default["edwards"]] == [[1.0, 2.0], [2.0, 3.0]]  # neighbours
 
     rc, err = rc_err(capsys, "analyze", npz, "-o", tmp_path / "b", "-K", 2, "--bins", 12, "--min-count", 200,
-                     "--edwards-pairs", "all", "--c-method", "asymptotic", "--alpha", 0.02)
+                     "--edwards-pairs", "all", "--c-method", "asymptotic", "--alpha", 0.02, "--replica-burn-in", 5)
     assert rc == 0, err
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
-    assert s["settings"] == {"K": 2, "alpha": 0.02, "c_method": "asymptotic", "bins": 12, "min_count": 200}
+    assert s["settings"] == {"K": 2, "alpha": 0.02, "c_method": "asymptotic", "bins": 12, "min_count": 200,
+                             "replica_burn_in": 5}
     tested = [e["amplitudes"] for e in s["edwards"]] + [e["amplitudes"] for e in s["edwards_skipped"]]
     assert sorted(tested) == [[1.0, 2.0], [1.0, 3.0], [2.0, 3.0]]  # 'all': every pair
     for e in s["edwards"]:
@@ -102,6 +104,7 @@ BAD_ANALYZE = [
     (["--c-method", "exact"], r"--c-method.*'exact'"),
     (["--alpha", "0.02"], r"--alpha 0.02 is not in the paper's table.*--c-method asymptotic"),
     (["--alpha", "1.5", "--c-method", "kolmogorov"], r"--alpha must lie in \(0, 1\), got 1.5"),
+    (["--replica-burn-in", "-3"], r"--replica-burn-in must be >= 0 taps, got -3"),
     (["-K", "0"], r"-K must be >= 1, got 0"),
 ]
 
