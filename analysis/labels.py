@@ -32,6 +32,7 @@ LABELS: dict[str, str] = {
     "bins": "Edwards histogram bins",
     "min_count": "fewest counts per Edwards bin",
     "replica_burn_in": "replica test's burn-in, at least (taps; none: I(A) + 1)",
+    "fig1_amplitude": "Fig. 1's amplitude A",
     "measured": "measurements",
     "unsettled": "measured unsettled (reached the interval cap)",
     "unsettled_fraction": "fraction measured unsettled",

@@ -442,6 +442,9 @@ def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha:
                             replica_burn_in=replica_burn_in)
     figs = _figures(data, objs, out, fig1_amplitude, histogram_taps)
     summary["figures"] = {name: {k: Path(p).name for k, p in d.items()} for name, d in figs.items()}
+    amps = sorted(objs["conv"])  # Fig. 1's amplitude, as _figures chose it
+    summary["settings"]["fig1_amplitude"] = float(fig1_amplitude if fig1_amplitude is not None
+                                                  else amps[len(amps) // 2])
     title = title or f"tapsuite analysis: {Path(data.source).name}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     (out / "report.md").write_text(_render_md(summary, figs, title), encoding="utf-8")

@@ -209,6 +209,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="spheres per packing, for <phi> from CSV/NPZ volumes")
     a.add_argument("--burn-in", type=int, default=None,
                    help="trajectory taps to skip (default: the stored scene's, else I(A) + 1)")
+    a.add_argument("--fig1-amplitude", type=float, default=None, metavar="A",
+                   help="the amplitude of Fig. 1's histograms (default: the middle one of the data's)")
     a.add_argument("--replica-burn-in", type=int, default=None, metavar="K",
                    help="the test across replicas starts at tap K, or at I(A) + 1 if that is later "
                         "(default: I(A) + 1); fix it before the data where I(A) is found coarsely")
@@ -500,11 +502,23 @@ def _cmd_analyze(args, argv) -> int:
         pairs = _edwards_pairs(args.edwards_pairs, data.amplitudes)
         summary = write_report(data, work, burn_in=args.burn_in, K=args.K, alpha=args.alpha,
                                c_method=args.c_method, bins=args.bins, min_count=args.min_count,
-                               edwards_pairs=pairs, replica_burn_in=args.replica_burn_in)
+                               edwards_pairs=pairs, replica_burn_in=args.replica_burn_in,
+                               fig1_amplitude=_fig1_amplitude(args.fig1_amplitude, data.amplitudes))
     for w in summary.get("warnings", ()):
         print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     _final(f"tapsuite: report written to {Path(args.output) / 'report.html'}")
     return EXIT_OK
+
+
+def _fig1_amplitude(a, amplitudes):
+    """--fig1-amplitude A: one of the data's amplitudes (matched to 1e-9), else bad input naming them."""
+    if a is None:
+        return None
+    hit = [x for x in amplitudes if math.isclose(float(x), a, rel_tol=1e-9, abs_tol=1e-12)]
+    if not hit:
+        raise ValueError(f"--fig1-amplitude {a:g}: the data have no such amplitude "
+                         f"(they have {', '.join(f'{float(x):g}' for x in amplitudes)})")
+    return hit[0]
 
 
 def _edwards_pairs(pairs, amplitudes):

@@ -61,15 +61,16 @@ def test_analyze_options_reach_the_analysis(npz, tmp_path, capsys):
     assert rc == 0, err
     default = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert default["settings"] == {"K": 2, "alpha": 0.01, "c_method": "paper", "bins": "fd", "min_count": 20,
-                                   "replica_burn_in": None}
+                                   "replica_burn_in": None, "fig1_amplitude": 2.0}
     assert [e["amplitudes"] for e in default["edwards"]] == [[1.0, 2.0], [2.0, 3.0]]  # neighbours
 
     rc, err = rc_err(capsys, "analyze", npz, "-o", tmp_path / "b", "-K", 2, "--bins", 12, "--min-count", 200,
-                     "--edwards-pairs", "all", "--c-method", "asymptotic", "--alpha", 0.02, "--replica-burn-in", 5)
+                     "--edwards-pairs", "all", "--c-method", "asymptotic", "--alpha", 0.02, "--replica-burn-in", 5,
+                     "--fig1-amplitude", 3)
     assert rc == 0, err
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert s["settings"] == {"K": 2, "alpha": 0.02, "c_method": "asymptotic", "bins": 12, "min_count": 200,
-                             "replica_burn_in": 5}
+                             "replica_burn_in": 5, "fig1_amplitude": 3.0}
     tested = [e["amplitudes"] for e in s["edwards"]] + [e["amplitudes"] for e in s["edwards_skipped"]]
     assert sorted(tested) == [[1.0, 2.0], [1.0, 3.0], [2.0, 3.0]]  # 'all': every pair
     for e in s["edwards"]:
@@ -105,6 +106,7 @@ BAD_ANALYZE = [
     (["--alpha", "0.02"], r"--alpha 0.02 is not in the paper's table.*--c-method asymptotic"),
     (["--alpha", "1.5", "--c-method", "kolmogorov"], r"--alpha must lie in \(0, 1\), got 1.5"),
     (["--replica-burn-in", "-3"], r"--replica-burn-in must be >= 0 taps, got -3"),
+    (["--fig1-amplitude", "9"], r"--fig1-amplitude 9: the data have no such amplitude \(they have 1, 2, 3\)"),
     (["-K", "0"], r"-K must be >= 1, got 0"),
 ]
 

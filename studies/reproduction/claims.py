@@ -1,6 +1,6 @@
 """The verdicts table of studies/reproduction/README.md, from the committed stores and reports.
 
-    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force --common-replicas --replica-burn-in 125
+    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force --common-replicas --replica-burn-in 125 --fig1-amplitude 4.8
     python studies/reproduction/claims.py            # writes claims-n250.md/.json, updates README
 
 Each store's claims are judged by analysis.claims on its report's summary.json and its
