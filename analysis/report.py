@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -209,13 +210,23 @@ def _replica_ergodicity(data, conv, alpha, notes, replica_burn_in=None) -> dict:
     return out
 
 
+def _fig1_amplitude(objs, requested=None) -> float:
+    """Fig. 1's amplitude: the requested one, matched to the data's (1e-9 relative), else the
+    middle of the data's amplitudes; one the data lack is bad input naming them."""
+    amps = sorted(objs["conv"])
+    if requested is None:
+        return amps[len(amps) // 2]
+    hit = [a for a in amps if math.isclose(float(a), float(requested), rel_tol=1e-9, abs_tol=1e-12)]
+    if not hit:
+        raise DataError(f"--fig1-amplitude {float(requested):g}: the data have no such amplitude "
+                        f"(they have {', '.join(f'{float(a):g}' for a in amps)})")
+    return hit[0]
+
+
 def _figures(data, objs, outdir: Path, fig1_amplitude=None, histogram_taps=None) -> dict:
 
     made = {}
-    amps = sorted(objs["conv"])
-    a1 = fig1_amplitude if fig1_amplitude is not None else amps[len(amps) // 2]
-    if a1 not in data.ensembles:
-        raise DataError(f"fig1 amplitude {a1} not in the data (has {amps})")
+    a1 = _fig1_amplitude(objs, fig1_amplitude)
     figs = {
         "fig1_histograms": F.figure_histogram_evolution(data.ensembles[a1], histogram_taps,
                                                          amplitude=a1, measure=data.measure),
@@ -442,9 +453,7 @@ def write_report(source, outdir, *, measure: str = "volume", K: int = 25, alpha:
                             replica_burn_in=replica_burn_in)
     figs = _figures(data, objs, out, fig1_amplitude, histogram_taps)
     summary["figures"] = {name: {k: Path(p).name for k, p in d.items()} for name, d in figs.items()}
-    amps = sorted(objs["conv"])  # Fig. 1's amplitude, as _figures chose it
-    summary["settings"]["fig1_amplitude"] = float(fig1_amplitude if fig1_amplitude is not None
-                                                  else amps[len(amps) // 2])
+    summary["settings"]["fig1_amplitude"] = float(_fig1_amplitude(objs, fig1_amplitude))
     title = title or f"tapsuite analysis: {Path(data.source).name}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     (out / "report.md").write_text(_render_md(summary, figs, title), encoding="utf-8")

@@ -17,7 +17,7 @@ import os
 import shutil
 from pathlib import Path
 
-__all__ = ["ResourceError", "available_memory", "free_disk", "format_bytes", "check_memory"]
+__all__ = ["ResourceError", "available_memory", "free_disk", "format_bytes", "check_memory", "cpu_model"]
 
 
 class ResourceError(ValueError):
@@ -94,3 +94,17 @@ def check_memory(estimate: float, what: str, remedy: str) -> None:
     if not estimate <= have:
         raise ResourceError(f"{what} needs about {format_bytes(estimate)} of memory; this machine has "
                             f"{format_bytes(have)} available; {remedy}")
+
+
+def cpu_model() -> str | None:
+    """The CPU's model name (Linux: /proc/cpuinfo), None where it cannot be read. CPU seconds
+    measured on different models are not comparable (the shared development machine's host
+    has changed between days); benchmarks and study logs record it beside their timings."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None

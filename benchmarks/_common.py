@@ -29,6 +29,8 @@ RESULTS = ROOT / "benchmarks" / "results"
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from analysis.resources import cpu_model  # noqa: E402 - after the source tree is on sys.path
+
 __all__ = ["ROOT", "RESULTS", "Timing", "timed", "ratio", "header", "add_json_argument", "write_json",
            "dump", "cpu_with_children"]
 
@@ -77,27 +79,13 @@ def _commit() -> str | None:
     return sha + ("+dirty" if dirty else "")
 
 
-def _cpu_model() -> str | None:
-    """The CPU's model name (Linux: /proc/cpuinfo), None where it cannot be read. The shared
-    machine's host has changed between days (Intel Xeon, AMD EPYC): CPU seconds measured on
-    different models are not comparable, in-process ratios are."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return None
-
-
 def header(name: str, **more: Any) -> dict:
     """The head of a benchmark's JSON document: ``benchmark`` (its name), ``machine`` (python,
     platform, processor, cpu_model, node, cpus), ``python``, ``cpus``, ``load_average`` (1, 5
     and 15 min at the start: the machine is shared), ``commit`` and ``time`` (UTC), then
     ``more``."""
     machine = {"python": platform.python_version(), "platform": platform.platform(),
-               "processor": platform.processor() or platform.machine(), "cpu_model": _cpu_model(),
+               "processor": platform.processor() or platform.machine(), "cpu_model": cpu_model(),
                "node": platform.node(), "cpus": os.cpu_count()}
     try:
         load = [round(x, 2) for x in os.getloadavg()]

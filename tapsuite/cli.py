@@ -503,22 +503,11 @@ def _cmd_analyze(args, argv) -> int:
         summary = write_report(data, work, burn_in=args.burn_in, K=args.K, alpha=args.alpha,
                                c_method=args.c_method, bins=args.bins, min_count=args.min_count,
                                edwards_pairs=pairs, replica_burn_in=args.replica_burn_in,
-                               fig1_amplitude=_fig1_amplitude(args.fig1_amplitude, data.amplitudes))
+                               fig1_amplitude=args.fig1_amplitude)
     for w in summary.get("warnings", ()):
         print(f"tapsuite: WARNING: {w}", file=sys.stderr)
     _final(f"tapsuite: report written to {Path(args.output) / 'report.html'}")
     return EXIT_OK
-
-
-def _fig1_amplitude(a, amplitudes):
-    """--fig1-amplitude A: one of the data's amplitudes (matched to 1e-9), else bad input naming them."""
-    if a is None:
-        return None
-    hit = [x for x in amplitudes if math.isclose(float(x), a, rel_tol=1e-9, abs_tol=1e-12)]
-    if not hit:
-        raise ValueError(f"--fig1-amplitude {a:g}: the data have no such amplitude "
-                         f"(they have {', '.join(f'{float(x):g}' for x in amplitudes)})")
-    return hit[0]
 
 
 def _edwards_pairs(pairs, amplitudes):

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from analysis.io import ensemble_progress
+from analysis.resources import cpu_model
 from analysis.store import open_results
 from edmd._core import Engine
 
@@ -60,18 +61,12 @@ def host() -> dict:
     """What the run's CPU seconds are seconds of: the CPU model, the commit, and whether the
     engine runs the paired pair kernel (docs/performance.md); the shared machine's host and
     the engine have both changed during the study."""
-    model = None
-    try:
-        model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo", encoding="utf-8")
-                      if line.startswith("model name")), None)
-    except OSError:
-        pass
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                                 check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = None
-    return {"cpu_model": model, "commit": commit, "paired_kernel": bool(Engine.paired_available())}
+    return {"cpu_model": cpu_model(), "commit": commit, "paired_kernel": bool(Engine.paired_available())}
 
 
 def first_replicas_done(path: Path, replicas: int) -> bool:
