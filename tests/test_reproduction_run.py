@@ -33,3 +33,16 @@ def test_the_run_stops_only_when_the_first_replicas_are_complete_at_every_amplit
     assert not run.first_replicas_done(q, 2)             # replica 1 missing: not "any 2 replicas"
     assert not run.first_replicas_done(tmp_path / "none.h5", 1)
     assert run.PARTS["n250"][3] == 80                    # the README's plan
+
+
+def test_a_unit_that_fails_stops_the_run_one_replica_past_the_plan(tmp_path):
+    # replica 1 at A = 2 missing (failed) while tapsuite went on: nothing to report until
+    # replica 2, the first beyond a plan of 2, is complete at every amplitude
+    p = _store(tmp_path / "f.h5", [(1.0, 0), (2.0, 0), (1.0, 1), (1.0, 2)])
+    assert run.failed_below(p, 2) == []                  # replica 2 still running at A = 2
+    q = _store(tmp_path / "g.h5", [(1.0, 0), (2.0, 0), (1.0, 1), (1.0, 2), (2.0, 2)])
+    assert run.failed_below(q, 2) == [(2.0, 1)]
+    assert run.failed_below(q, 3) == []                  # no replica beyond a plan of 3 in a 3-replica store
+    full = _store(tmp_path / "h.h5", [(a, r) for r in range(3) for a in (1.0, 2.0)])
+    assert run.failed_below(full, 2) == []               # nothing missing
+    assert run.failed_below(tmp_path / "none.h5", 1) == []

@@ -15,7 +15,10 @@ measured taps per CPU second.
 ``--replicas R`` (default: the part's planned count, below) ends the run once replicas
 0..R-1 are complete at every amplitude: the store is read every ``POLL`` seconds and tapsuite
 is stopped as by a SIGTERM (at most one unit per worker beyond them is lost in flight). The
-N = 250 part stops at 80 of its scene's 96 replicas (README, "Design").
+N = 250 part stops at 80 of its scene's 96 replicas (README, "Design"). A unit below R that
+fails (a failing unit does not stop tapsuite) stops the run once replica R is complete at every
+amplitude, with exit status 1 and the failed units named and logged: a run never goes more than
+one replica past its plan.
 """
 from __future__ import annotations
 
@@ -28,6 +31,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from analysis.io import ensemble_progress
 from analysis.resources import cpu_model
@@ -79,6 +84,21 @@ def first_replicas_done(path: Path, replicas: int) -> bool:
         return False
 
 
+def failed_below(path: Path, replicas: int) -> list[tuple[float, int]]:
+    """The (amplitude, replica) units below ``replicas`` still missing once replica ``replicas``
+    (the first beyond the plan) is complete at every amplitude; empty before that, or while the
+    store cannot be read. tapsuite runs the units replica-major and a failing unit does not stop
+    the others, so a unit missing a whole replica later has failed: without this check a unit
+    that fails every time would keep the run going to the scene's last replica."""
+    try:
+        r = open_results(path)
+        if not all(replicas < len(r.completed(a)) and bool(r.completed(a)[replicas]) for a in r.amplitudes):
+            return []
+        return [(float(a), int(i)) for a in r.amplitudes for i in np.flatnonzero(~r.completed(a)[:replicas])]
+    except Exception:  # noqa: BLE001 - a store being written may be unreadable for a moment
+        return []
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("part", choices=sorted(PARTS), help="which store to continue")
@@ -110,7 +130,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, lambda *_: None)
     start = time.time()
     proc = subprocess.Popen(cmd, cwd=ROOT)
-    at_target = False
+    at_target, failed = False, []
     while True:
         try:
             rc = proc.wait(timeout=POLL)
@@ -121,12 +141,22 @@ def main(argv=None) -> int:
                 proc.wait()
                 rc, at_target = 0, True              # a planned stop, not an interruption
                 break
+            failed = failed_below(ROOT / store, target)
+            if failed:                               # gone a replica past the plan: stop, loudly
+                proc.send_signal(signal.SIGTERM)
+                proc.wait()
+                rc = 1
+                print(f"run.py: stopped one replica past the plan: {len(failed)} unit(s) below replica {target} "
+                      f"failed (tapsuite's errors above): "
+                      + ", ".join(f"A={a:g} replica {i}" for a, i in failed), file=sys.stderr)
+                break
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     after = store_state(ROOT / store)
     line = {"part": args.part, "scene": scene, "store": store, "start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start)),
             "wall_seconds": round(time.time() - start, 1), "cpu_seconds": round(usage.ru_utime + usage.ru_stime, 2),
             "workers": args.workers, "replicas_planned": target, "stopped_at_target": at_target,
-            "returncode": rc, "before": before, "after": after, **host()}
+            "returncode": rc, "failed_below_target": [list(u) for u in failed], "before": before, "after": after,
+            **host()}
     LOG.parent.mkdir(parents=True, exist_ok=True)
     with LOG.open("a") as f:
         f.write(json.dumps(line) + "\n")
