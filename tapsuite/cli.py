@@ -7,15 +7,16 @@
                                       [--replicas R] [--taps T] [--amplitudes A1,A2,...] [-q]
     tapsuite trajectory edmd SCENE --amplitude A -o OUT.h5 [--resume | --force] [--trajectory-taps T]
                                    [--scheduler-file PATH] [-q]
-    tapsuite demo [-o DIR] [--workers N] [--force] [-q]
+    tapsuite demo [-o DIR] [--workers N] [--scene SCENE] [--no-lammps] [--force] [-q]
     tapsuite analyze RESULTS.h5 -o DIR [--force] [-q] [--bins B] [--min-count N] [--edwards-pairs P] [--c-method M]
+                                [--common-replicas] [--replica-burn-in K] [--fig1-amplitude A]
     tapsuite compare A.h5 B.h5 [C.h5 ...] -o DIR [--force] [-q]   # engine-vs-engine report(s) (validation.compare)
     tapsuite sweep SCENE -o DIR [--force|--resume] [-q]  # speed/accuracy sweep (validation.sweep)
     tapsuite calibrate lammps SCENE -o DIR [--speeds U1,U2,...] [--elastic-below U]   # e(u) of the DEM contact -> law.toml
-    tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--workers W | --scheduler-file PATH]
-                                 [--force] [-q]   # settling study
+    tapsuite settle SCENE -o DIR [--beds B] [--amplitudes ...] [--warmup K] [--factors F1,F2] [--tune]
+                                 [--workers W | --scheduler ADDR | --scheduler-file PATH] [--force] [-q]   # settling study
     tapsuite scene SCENE            # validate and print the effective (canonical) scene
-    tapsuite verify RESULTS.h5      # integrity (checksums) and completeness of a results file
+    tapsuite verify RESULTS.h5 [--json]   # integrity (checksums) and completeness of a results file
 
 Exit status: 0 done, 2 bad input (a missing or malformed scene, a bad scene key or option
 value, an output that exists, resume against another scene, a corrupt input file, an
@@ -26,7 +27,9 @@ SIGTERM; everything finished is on disk and the message says how to resume). ``v
 
 Every command that writes has ``--force`` (replace an existing output, only once the new
 one is complete: tapsuite.folders for folders, analysis.store for results files) and
-``-q`` (no progress bar or start lines: only the final line, warnings and errors).
+``-q`` (no progress bar or start lines: only the final line, warnings and errors); without
+``--force`` it refuses an existing output, except where it continues one (``--resume``;
+``settle`` and ``demo`` continue theirs by default).
 """
 
 from __future__ import annotations
