@@ -15,7 +15,17 @@
 # (done, its time limit, scancel) the launcher cancels the worker jobs. A job stopped before
 # the run is complete loses at most the units in flight: submit it again, --resume continues.
 #
+# The same job runs the settling study that the N = 1000 scenes owe (docs/settling.md: 64
+# beds at every amplitude, ~49 CPU-hours) with TAPSUITE_STUDY=settle:
+#
+#   sbatch --export=ALL,TAPSUITE_STUDY=settle,TAPSUITE_OUTPUT=studies/settling/paper cluster/driver.sbatch
+#
+# which runs `tapsuite settle SCENE -o OUTPUT $TAPSUITE_SETTLE_ARGS --scheduler-file ...` (the
+# study continues the records in its folder; default arguments "--beds 64 --warmup 1", the
+# paper study's design).
+#
 # Settings, from the environment (sbatch --export=ALL,TAPSUITE_JOBS=100 ...):
+#   TAPSUITE_STUDY (run: the ensemble; settle: the settling study), TAPSUITE_SETTLE_ARGS,
 #   TAPSUITE_JOBS (10), TAPSUITE_CORES (32), TAPSUITE_MEMORY (64GB), TAPSUITE_WALLTIME (24:00:00),
 #   TAPSUITE_ACCOUNT, TAPSUITE_QUEUE (the worker jobs' -A and -p; default: SLURM's),
 #   TAPSUITE_SCENE (scenes/paper.toml), TAPSUITE_OUTPUT (paper.h5),
@@ -27,7 +37,13 @@ cd "${SLURM_SUBMIT_DIR:-$PWD}"
 here=${TAPSUITE_HOME:-$PWD}
 py=${TAPSUITE_PYTHON:-$here/.venv/bin/python}
 scene=${TAPSUITE_SCENE:-scenes/paper.toml}
-output=${TAPSUITE_OUTPUT:-paper.h5}
+study=${TAPSUITE_STUDY:-run}
+case "$study" in
+  run) output=${TAPSUITE_OUTPUT:-paper.h5} ;;
+  settle) output=${TAPSUITE_OUTPUT:-studies/settling/paper}
+          read -r -a settle_args <<< "${TAPSUITE_SETTLE_ARGS:---beds 64 --warmup 1}" ;;
+  *) echo "driver.sbatch: TAPSUITE_STUDY=$study: must be run or settle" >&2; exit 2 ;;
+esac
 sched=${TAPSUITE_SCHEDULER_FILE:-scheduler-${SLURM_JOB_ID:-$$}.json}
 
 launcher=(--scheduler-file "$sched" --jobs "${TAPSUITE_JOBS:-10}" --cores "${TAPSUITE_CORES:-32}"
@@ -50,4 +66,8 @@ while [ ! -f "$sched" ]; do
   sleep 1
 done
 # Exit status: tapsuite's (0 done, 1 failed units, 130 stopped: submit again to continue).
-"$py" -m tapsuite run edmd "$scene" -o "$output" --scheduler-file "$sched" --resume
+if [ "$study" = settle ]; then
+  "$py" -m tapsuite settle "$scene" -o "$output" "${settle_args[@]}" --scheduler-file "$sched"
+else
+  "$py" -m tapsuite run edmd "$scene" -o "$output" --scheduler-file "$sched" --resume
+fi

@@ -40,6 +40,18 @@ def assert_same(x, y):
         assert np.array_equal(x[k], y[k], equal_nan=True), k
 
 
+def _study_records(folder):
+    """A settling study's records less their CPU timings, in (amplitude, bed) order."""
+    out = []
+    for line in (folder / "records.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        r.pop("rule_cpu")
+        for x in r["plain"] + list(r["reference"].values()):
+            x.pop("cpu")
+        out.append(r)
+    return sorted(out, key=lambda r: (r["amplitude"], r["bed"]))
+
+
 def launcher():
     spec = importlib.util.spec_from_file_location("slurm_cluster", ROOT / "cluster" / "slurm_cluster.py")
     mod = importlib.util.module_from_spec(spec)
@@ -130,17 +142,8 @@ def test_a_settling_study_behind_a_scheduler_file_writes_the_serial_records(tmp_
                                   scheduler_kwargs={"scheduler_file": str(sf)}):
         assert main([*args, "-o", str(tmp_path / "dask"), "--scheduler-file", str(sf)]) == 0
 
-    def physics(folder):  # the records less their CPU timings, in (amplitude, bed) order
-        out = []
-        for line in (folder / "records.jsonl").read_text().splitlines():
-            r = json.loads(line)
-            r.pop("rule_cpu")
-            for x in r["plain"] + list(r["reference"].values()):
-                x.pop("cpu")
-            out.append(r)
-        return sorted(out, key=lambda r: (r["amplitude"], r["bed"]))
-
-    assert len(physics(tmp_path / "serial")) == 2 and physics(tmp_path / "dask") == physics(tmp_path / "serial")
+    assert len(_study_records(tmp_path / "serial")) == 2
+    assert _study_records(tmp_path / "dask") == _study_records(tmp_path / "serial")
 
 
 def test_the_driver_batch_script_runs_the_paper_command_on_a_local_cluster(tmp_path, scene):
@@ -160,6 +163,29 @@ def test_the_driver_batch_script_runs_the_paper_command_on_a_local_cluster(tmp_p
     left = subprocess.run(["pgrep", "-f", "slurm_cluster.py .*scheduler-4242.json"], capture_output=True,
                           text=True).stdout
     assert left.strip() == "", "the launcher outlived its driver"
+
+
+def test_the_driver_batch_script_runs_the_settling_study_on_a_local_cluster(tmp_path, scene):
+    """TAPSUITE_STUDY=settle: the same job runs `tapsuite settle ... --scheduler-file`, whose
+    records are the serial study's."""
+    args = ["--beds", "2", "--amplitudes", "2", "--warmup", "0"]
+    assert main(["settle", str(scene), "-o", str(tmp_path / "serial"), *args, "-q"]) == 0
+    env = dict(ENV, TAPSUITE_HOME=str(ROOT), TAPSUITE_PYTHON=sys.executable, SLURM_SUBMIT_DIR=str(tmp_path),
+               SLURM_JOB_ID="4343", TAPSUITE_LAUNCHER_ARGS="--local 1 --dashboard :0", TAPSUITE_STUDY="settle",
+               TAPSUITE_OUTPUT="study", TAPSUITE_SETTLE_ARGS=" ".join(args))
+    res = subprocess.run(["bash", str(ROOT / "cluster" / "driver.sbatch")], cwd="/", env=env,
+                         capture_output=True, text=True, timeout=240, start_new_session=True)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert _study_records(tmp_path / "study") == _study_records(tmp_path / "serial")
+    assert len(_study_records(tmp_path / "study")) == 2
+    assert not (tmp_path / "scheduler-4343.json").exists()
+
+
+def test_the_driver_batch_script_refuses_an_unknown_study(tmp_path):
+    env = dict(ENV, TAPSUITE_HOME=str(ROOT), SLURM_SUBMIT_DIR=str(tmp_path), TAPSUITE_STUDY="sweep")
+    res = subprocess.run(["bash", str(ROOT / "cluster" / "driver.sbatch")], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2 and "TAPSUITE_STUDY=sweep: must be run or settle" in res.stderr
 
 
 def test_the_driver_batch_script_stops_when_the_launcher_cannot_start(tmp_path, scene):
