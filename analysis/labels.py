@@ -225,4 +225,5 @@ KINDS: dict[str, str] = {
     "f_p_value": "p",
     "p": "p",
     "p_value": "p",
+    "paired_signed_rank_p": "p",
 }

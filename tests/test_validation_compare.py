@@ -351,6 +351,9 @@ def test_compare_takes_any_number_of_stores_the_first_against_each_other(tmp_pat
     r = next(x for x in pair["rows"] if x["measure"] == "volume" and x["amplitude"] == 1.0)
     cell = f"{100 * r['paired_phi_difference'] / r['mean_phi_a']:+.2f} ± {100 * r['paired_phi_difference_se'] / r['mean_phi_a']:.2f} %"
     assert cell in md
+    # and the robustness check beside it: the median and the signed-rank p of the same pairs
+    robust = f"{100 * r['paired_phi_difference_median'] / r['mean_phi_a']:+.2f} %, p = {r['paired_signed_rank_p']:.2g}"
+    assert "Wilcoxon signed-rank p" in md and robust in md
     # every file is checked before any work
     rc = main(["compare", str(a), str(b), str(tmp_path / "none.h5"), "-o", str(tmp_path / "bad")])
     assert rc == 2 and "results file C" in capsys.readouterr().err and not (tmp_path / "bad").exists()
@@ -428,3 +431,19 @@ def test_pooling_over_amplitudes_is_per_pair_with_a_hotelling_test_of_a_common_o
     d[1] = d[1].copy()
     d[1][3] = np.nan
     assert _pooled_over_amplitudes(d, phi)["n"] == 15
+
+
+def test_the_robust_check_is_scipys_signed_rank_test_and_not_carried_by_one_bed_far_out():
+    from scipy import stats
+
+    from validation.compare import robust_paired
+    rng = np.random.default_rng(5)
+    x = rng.normal(0.002, 0.004, 30)
+    med, p = robust_paired(np.append(x, np.nan))             # a missing pair is left out
+    assert med == pytest.approx(np.median(x)) and p == pytest.approx(stats.wilcoxon(x).pvalue)
+    # one bed far out drags the mean below zero; the median and the ranks stay with the rest
+    y = np.append(np.full(19, 0.001) + rng.normal(0, 1e-4, 19), -1.0)
+    assert y.mean() < 0 < robust_paired(y)[0]
+    assert robust_paired(y)[1] < 0.01
+    assert math.isnan(robust_paired([0.0, 0.0, 0.0])[1]) and robust_paired([0.0, 0.0])[0] == 0.0
+    assert all(math.isnan(v) for v in robust_paired([0.3]))

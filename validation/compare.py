@@ -177,6 +177,22 @@ class MeasureComparison:
     paired_n: int = 0
     paired_phi_difference: float = math.nan     # mean over replicas of (phi_b - phi_a)
     paired_phi_difference_se: float = math.nan
+    paired_phi_difference_median: float = math.nan   # a diagnostic beside the mean: heavy tails
+    paired_signed_rank_p: float = math.nan           # Wilcoxon signed-rank, two-sided (scipy)
+
+
+def robust_paired(diff) -> tuple[float, float]:
+    """The median of the finite paired differences and the two-sided Wilcoxon signed-rank p
+    (scipy.stats.wilcoxon): a check of the paired mean's verdict that a few beds far out
+    cannot carry (a top sphere that settled elsewhere moves V by a tenth of a diameter). NaN
+    with fewer than two differences, and p NaN when every difference is zero."""
+    x = np.asarray(diff, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return math.nan, math.nan
+    if not np.any(x != 0):
+        return 0.0, math.nan
+    return float(np.median(x)), float(stats.wilcoxon(x).pvalue)
 
 
 def _same_beds(ra, rb, amps, pair_a, pair_b) -> tuple[int, int]:
@@ -252,8 +268,10 @@ def _pooled_over_amplitudes(diffs, phis) -> dict | None:
     d, ph = d[:, ok], ph[:, ok]
     per_pair = d.mean(axis=0)
     mean, se = float(per_pair.mean()), float(per_pair.std(ddof=1) / math.sqrt(n))
+    median, rank_p = robust_paired(per_pair)
     out = {"n": n, "amplitudes": k, "difference": mean, "se": se, "phi": float(ph.mean()),
            "relative": mean / float(ph.mean()), "relative_se": se / float(ph.mean()),
+           "median": median, "signed_rank_p": rank_p,
            "dependence_F": math.nan, "dependence_dof": [k - 1, n - k + 1], "dependence_p": math.nan}
     q = k - 1
     if n > q:
@@ -384,6 +402,7 @@ class EngineComparison:
                     diff = qb[pair_b] - qa[pair_a]
                     md, sd, nd = mean_se(diff)
                     row.paired_n, row.paired_phi_difference, row.paired_phi_difference_se = nd, md, sd
+                    row.paired_phi_difference_median, row.paired_signed_rank_p = robust_paired(diff)
                     by_pair[m][0].append(diff)
                     by_pair[m][1].append(qa[pair_a])
                 rows.append(row)
@@ -601,7 +620,9 @@ PROSE = {
     "distributions": ("The KS distance between the two files' final-tap ensembles (independent replicas) "
                       "against the critical value ε*(n₁, n₂) at level α; for the replica seeds both files "
                       "hold (the same prepared beds), the mean of the paired differences φ_{lb} − φ_{la} "
-                      "over the pairs (paired Δφ) with its standard error."),
+                      "over the pairs (paired Δφ) with its standard error (\"Other quantities\": the pairs' "
+                      "median and the two-sided Wilcoxon signed-rank p, a check that a few beds far out "
+                      "cannot carry; a diagnostic, not a verdict)."),
     "structure": ("g(r) (MDAnalysis InterRDF) and the packing profile φ(z) of the final snapshot frames "
                   "of the replicas both engines dumped; the verdict: the contact peaks agree within two "
                   "bins."),
@@ -823,6 +844,22 @@ def _paired_lines(pairs, m) -> list[str]:
     if any(pooled):
         out.append("| pooled, pair by pair | " + " | ".join(
             pct(p["difference"], p["se"], p["phi"], p["n"]) if p else "—" for p in pooled) + " |")
+
+    def robust(med, p, phi, n):
+        if not n or med is None or not math.isfinite(med):
+            return "—"
+        return f"{100 * med / phi:+.2f} %, p = {f'{p:.2g}' if p is not None and math.isfinite(p) else '—'}"
+    out += ["", f"The same pairs, a check that beds far out cannot carry (a diagnostic, not a verdict): the median "
+                f"paired Δφ / φ from {_MEASURE_WORD[m]} and the Wilcoxon signed-rank p (two-sided):", "",
+            "| A | " + " | ".join(c["label"] for c in pairs) + " |", "|---|" + "---|" * len(pairs)]
+    for a in amps:
+        rows = [next((r for r in c["rows"] if r["measure"] == m and r["amplitude"] == a), None) for c in pairs]
+        out.append(f"| {format_value(a)} | " + " | ".join(
+            robust(r.get("paired_phi_difference_median"), r.get("paired_signed_rank_p"), r["mean_phi_a"],
+                   r["paired_n"]) if r else "—" for r in rows) + " |")
+    if any(pooled):
+        out.append("| pooled, pair by pair | " + " | ".join(
+            robust(p.get("median"), p.get("signed_rank_p"), p["phi"], p["n"]) if p else "—" for p in pooled) + " |")
     return out
 
 
@@ -864,7 +901,8 @@ def write_comparisons(paths, outdir, *, tail: int | None = None, alpha: float = 
                       "rows": [{k2: r.get(k2) for k2 in ("amplitude", "measure", "mean_phi_a", "se_phi_a", "mean_phi_b",
                                                          "se_phi_b", "relative_difference_phi", "phi_difference_sigma",
                                                          "paired_n", "paired_phi_difference",
-                                                         "paired_phi_difference_se")}
+                                                         "paired_phi_difference_se", "paired_phi_difference_median",
+                                                         "paired_signed_rank_p")}
                                for r in res["rows"]]})
     ref = res["a"]
     summary = {"reference": {"path": str(paths[0]), "engine": ref["engine"], "engine_version": ref["engine_version"]},
