@@ -15,7 +15,7 @@ import numpy as np
 from . import _core, budget
 from .restitution import Restitution
 from .schema import default as _default
-from .settling import FixedInterval
+from .settling import FixedInterval, Settled, measurement
 from .simulation import DEFAULT_EVENT_CAP, Simulation
 
 #: Random sequential insertion jams near phi = 0.38 (3D RSA); below this limit it places
@@ -193,21 +193,19 @@ def run_taps(sim: Simulation, amplitude: float, *, taps: int, interval: float, l
     series = TapSeries(np.empty(shape), np.empty(shape), np.empty(shape), np.zeros(shape, np.int64),
                        np.zeros(shape), np.zeros(shape))
 
-    def measure(k: int, events: int, elapsed: float, settled: bool) -> None:
-        series.volumes[k] = sim.volume
-        series.bulk_volumes[k] = sim.bulk_volume
-        series.kinetic_energy[k] = sim.kinetic_energy
+    def measure(k: int, events: int, seen: Settled) -> None:
+        series.volumes[k], series.bulk_volumes[k], series.kinetic_energy[k] = measurement(sim, seen)
         series.events[k] = events
-        series.settle_times[k] = elapsed
-        series.settled[k] = 1.0 if settled else 0.0
+        series.settle_times[k] = seen.elapsed
+        series.settled[k] = 1.0 if seen.settled else 0.0
 
     settling = settling if settling is not None else FixedInterval()
     prep = getattr(sim, "preparation", None)
-    measure(0, getattr(sim, "preparation_events", 0), prep.elapsed if prep else 0.0, prep.settled if prep else True)
+    measure(0, getattr(sim, "preparation_events", 0), prep if prep is not None else Settled(0, 0.0, True))
     for k in range(1, shape):
         sim.tap(amplitude, layer_height)
         seen = settling.settle(sim, interval)
-        measure(k, seen.events, seen.elapsed, seen.settled)
+        measure(k, seen.events, seen)
         if progress is not None:
             progress(k, seen.events)
     return series

@@ -340,7 +340,8 @@ def _parse(data: dict[str, Any], source: str) -> Scene:
     specs = {name: (None if values[name] is None else cls(**values[name])) for name, cls in _SPECS.items()}
     st = values["settling"]
     settling = SettlingSpec(rule=st["rule"],
-                            params={k: st[k] for k in _schema.SETTLING.applicable(st) if k != "rule"})
+                            params={k: st[k] for k in _schema.SETTLING.applicable(st)
+                                    if k != "rule" and st[k] is not None})   # an optional key not given is absent
     engines = {t.name: data[t.name] for t in rest if t.engine is not None and t.name in data}
     return Scene(restitution=values["restitution"], settling=settling, engines=engines,
                  name=head["name"], description=head["description"], source=source, **specs)

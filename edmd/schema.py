@@ -339,7 +339,7 @@ class Table:
             return plain(given if given is not None else values)
         out = {}
         for name in self.applicable(values):
-            v = values[name]
+            v = values.get(name)
             if v is None and self.key(name).default in (ALL, None):
                 continue  # an optional subset absent, or an optional value not given
             out[name] = list(v) if isinstance(v, tuple) else v
@@ -551,6 +551,11 @@ SETTLING = register_table(Table("settling", required=False, implicit=True, check
         doc="the largest relative change over the window of a settled bed"),
     Key("kinetic_energy", "float", _C.kinetic_energy, gt=0.0, when=("rule", "converged"),
         doc="the largest kinetic energy per sphere (m g a) of a settled bed"),
+    Key("volume_window", "float", None, gt=0.0, when=("rule", "converged"), default_doc="none: at the stop",
+        doc="measure the settled bed over this rest window after the rule stops: V is its smallest value "
+            "there (the top sphere at the bottom of its bounce, not caught mid-bounce), the bulk volume and "
+            "kinetic energy those of that instant; measured on a copy of the bed, so the run goes on "
+            "unperturbed ([settling.md](settling.md), \"The rest window\")"),
     Key("sleep_speed", "float", _Z.speed, gt=0.0, when=("rule", "sleep"),
         doc="a held sphere slower than this sleeps (`edmd.SleepRule`)"),
     Key("wake_speed", "float", _Z.wake, gt=0.0, when=("rule", "sleep"), type_doc="float >= `sleep_speed`",

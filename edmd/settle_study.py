@@ -35,7 +35,7 @@ from edmd.interrupts import sigint_flag
 from edmd.protocol import run_taps
 from edmd.scene import Scene, replica_seed
 from edmd.simulation import Simulation
-from edmd.settling import Converged
+from edmd.settling import Converged, rest_measure
 
 #: The fixed intervals the scenes used before the settling rule: the study reports what
 #: they measured, relative to the longest plain wait.
@@ -47,6 +47,11 @@ MEASURES = ("volumes", "bulk_volumes")
 
 def _measure(sim: Simulation) -> dict:
     return {"volumes": sim.volume, "bulk_volumes": sim.bulk_volume, "kinetic": sim.kinetic_energy / sim.n}
+
+
+def _as_measured(measured: tuple[float, float, float], n: int) -> dict:
+    v, bulk, ke = measured
+    return {"volumes": v, "bulk_volumes": bulk, "kinetic": ke / n}
 
 
 def study_one(scene: Scene, amplitude: float, bed: int, *, warmup: int, factors: tuple[float, ...]) -> dict:
@@ -67,6 +72,11 @@ def study_one(scene: Scene, amplitude: float, bed: int, *, warmup: int, factors:
     rule_time = seen.elapsed
     rec = {"amplitude": amplitude, "bed": bed, "rule_time": rule_time, "rule_events": int(seen.events),
            "rule_cpu": time.process_time() - c0, "rule_settled": bool(seen.settled), **_measure(ruled)}
+    window = getattr(rule, "volume_window", None)
+    if window is not None:  # the rule measures over a rest window: the reference is measured alike
+        rec["rule_instant"] = _measure(ruled)
+        rec.update(_as_measured(seen.measured, ruled.n))
+        rec["volume_window"] = window
 
     # The plain wait. For a rule that runs the plain engine itself (converged: advances of
     # check_every; fixed: one of the interval) it advances in the rule's own steps, so it is
@@ -83,15 +93,24 @@ def study_one(scene: Scene, amplitude: float, bed: int, *, warmup: int, factors:
         targets = sorted({x for x in TIME_GRID if x < max(factors) * rule_time} | {f * rule_time for f in factors})
         rec["design"] = "independent"
     samples, done, ev, c0 = [], 0.0, 0, time.process_time()
+    at_factors = {f * rule_time for f in factors}
     for target in targets:
         ev += plain.advance(step if rec["design"] == "continued" else target - done)
         done = target
         samples.append({"t": target, "events": ev, "cpu": time.process_time() - c0, **_measure(plain)})
-    if rec["design"] == "continued":  # the same realisation: the rule's measurement, bitwise
+        if window is not None and target in at_factors:  # the reference over the same rest window
+            samples[-1]["rest"], _ = rest_measure(plain, window)
+    if rec["design"] == "continued":  # the same realisation: the rule's state at its stop, bitwise
         at = next(x for x in samples if x["t"] == rule_time)
-        rec["same_realisation"] = bool(at["volumes"] == rec["volumes"] and at["bulk_volumes"] == rec["bulk_volumes"])
-    rec["plain"] = samples
+        stop = rec.get("rule_instant", rec)
+        rec["same_realisation"] = bool(at["volumes"] == stop["volumes"] and at["bulk_volumes"] == stop["bulk_volumes"])
+    rec["plain"] = samples  # the instants (the creep figure, the old intervals, the tuning replay)
     rec["reference"] = {f"{f:g}x": next(x for x in samples if x["t"] == f * rule_time) for f in factors}
+    if window is not None:
+        for fk, x in rec["reference"].items():
+            rec["reference"][fk] = {**x, **_as_measured(x["rest"], plain.n)}
+        for x in samples:
+            x.pop("rest", None)
     return rec
 
 

@@ -67,13 +67,50 @@ class SleepRule:
 
 
 # =========================================================================== settling rules
+#: The rest window's sampling step (time units sqrt(a/g)). A settled bed's top sphere bounces
+#: ~3e-3 a high under the default law (V's range over 2 time units after the converged rule
+#: stops: 0.15-0.45 a^3 at N = 250, docs/settling.md), a bounce of ~0.15 time units, so V
+#: sampled every 0.01 comes within ~4e-4 a of the bottom of the bounce.
+REST_STEP = 0.01
+
+
 @dataclass(frozen=True)
 class Settled:
     """What a rule saw after one tap."""
 
     events: int
-    elapsed: float     # time from the tap to the measurement
+    elapsed: float     # time from the tap to the rule's stop
     settled: bool      # False: the interval cap came first
+    #: (V, bulk volume, kinetic energy) when the rule measures over a rest window after its
+    #: stop (:func:`rest_measure`); None: the bed's state at the stop is the measurement.
+    measured: tuple[float, float, float] | None = None
+
+
+def measurement(sim, seen: Settled) -> tuple[float, float, float]:
+    """(V, bulk volume, total kinetic energy) of a tap as the rule measured it: the one place
+    the runners read a settled bed's measures."""
+    return seen.measured if seen.measured is not None else (sim.volume, sim.bulk_volume, sim.kinetic_energy)
+
+
+def rest_measure(sim, window: float) -> tuple[tuple[float, float, float], int]:
+    """V as its smallest value over ``window`` after now (sampled every :data:`REST_STEP`),
+    with the bulk volume and the kinetic energy of that instant, and the events it took.
+
+    Measured on a copy of the bed (``sim.copy()``), so ``sim`` goes on from now unperturbed:
+    the run's trajectory is the same with the window as without it, only what it records
+    differs. Why: the plain dynamics never stop, and a settled bed's top sphere keeps
+    bouncing on its support, so V at one instant catches it somewhere in its bounce (on
+    average +0.05 % in V at N = 250), and a longer wait, colder, catches it lower; the
+    bottom of the bounce is the packing's own volume (docs/settling.md, "The rest window")."""
+    copy = sim.copy()
+    best = (copy.volume, copy.bulk_volume, copy.kinetic_energy)
+    events = 0
+    for _ in range(max(1, int(round(window / REST_STEP)))):
+        events += copy.advance(REST_STEP)
+        v = copy.volume
+        if v < best[0]:
+            best = (v, copy.bulk_volume, copy.kinetic_energy)
+    return best, events
 
 
 @dataclass(frozen=True)
@@ -94,18 +131,23 @@ class Converged:
     Settled at the first check (every ``check_every`` after the tap) at which V and the bulk
     volume both differ by less than ``tolerance`` (relative) from their values ``window``
     earlier and the kinetic energy per sphere is below ``kinetic_energy``; at most ``cap``.
+    With ``volume_window``, the tap is then measured over that rest window
+    (:func:`rest_measure`: V at the bottom of its top sphere's bounce), else at the stop.
     """
 
     check_every: float = 5.0
     window: float = 20.0
     tolerance: float = 1e-3
     kinetic_energy: float = 5e-3
+    volume_window: float | None = None
     name = "converged"
     sleep = None
 
     def __post_init__(self):
-        for key in ("check_every", "window", "tolerance", "kinetic_energy"):
+        for key in ("check_every", "window", "tolerance", "kinetic_energy", "volume_window"):
             v = getattr(self, key)
+            if v is None and key == "volume_window":
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
                 raise ValueError(f"converged rule {key} must be a finite number > 0, got {v!r}")
         ratio = self.window / self.check_every
@@ -139,8 +181,14 @@ class Converged:
             elapsed += dt
             checks.append((sim.volume, sim.bulk_volume, sim.kinetic_energy / sim.n))
             if self.settled_at(checks):
-                return Settled(events, elapsed, True)
-        return Settled(events, elapsed, False)
+                return self._measured(sim, events, elapsed, True)
+        return self._measured(sim, events, elapsed, False)
+
+    def _measured(self, sim, events: int, elapsed: float, settled: bool) -> Settled:
+        if self.volume_window is None:
+            return Settled(events, elapsed, settled)
+        measured, more = rest_measure(sim, self.volume_window)
+        return Settled(events + more, elapsed, settled, measured)
 
 
 @dataclass(frozen=True)

@@ -185,6 +185,17 @@ class Simulation:
                    neighbour_skin=neighbour_skin, sleep=sleep,
                    asleep=state.get("asleep") if sleep is not None else None)
 
+    def copy(self) -> "Simulation":
+        """An independent continuation from this state, with the same box, wall, gravity,
+        law, event cap, neighbour skin, sleep rule and kernel: advancing it leaves this one
+        untouched (edmd.settling.rest_measure measures on one)."""
+        twin = Simulation.from_state(self.state(), box=self.box, wall=self.wall, gravity=self.gravity,
+                                     restitution=self.restitution, event_cap=self.event_cap,
+                                     neighbour_skin=self.neighbour_skin, sleep=self.sleep)
+        if twin.paired_kernel != self.paired_kernel:
+            twin.paired_kernel = self.paired_kernel
+        return twin
+
     # ---- dynamics ----
     def advance(self, dt: float, *, until_asleep: bool = False) -> int:
         """Advance by dt (>= 0); returns the number of events processed.

@@ -437,3 +437,76 @@ def test_a_replayed_rule_stops_where_the_live_rule_stops_on_the_same_tapped_bed(
     # rule of another check_every is refused rather than replayed inexactly
     with pytest.raises(ValueError, match="not the record's step"):
         replay(Converged(check_every=2.0, window=4.0), rec, 40.0)
+
+
+# ------------------------------------------------------------------ the rest window
+def test_the_rest_window_finds_a_bouncing_sphere_at_the_bottom_of_its_bounce():
+    """One elastic sphere bouncing on the wall, h above contact: V at an instant is
+    Lx Ly (z + 1/2); its smallest value over a window longer than the bounce period
+    2 sqrt(2 h / g) is Lx Ly (1/2 + 1/2) to within the sampling step's flight, v dt with
+    v = sqrt(2 g h), and the kinetic energy there is the bounce's, m g h."""
+    from edmd.settling import REST_STEP, rest_measure
+
+    h = 3e-3
+    sim = Simulation([[1.5, 1.5, 0.5 + h]], [[0.0, 0.0, 0.0]], (3.0, 3.0, None), wall=True, gravity=1.0,
+                     restitution=Restitution("constant", e=1.0))
+    area, v = 9.0, math.sqrt(2 * h)
+    assert sim.volume == pytest.approx(area * (1.0 + h))
+    (vol, bulk, ke), events = rest_measure(sim, 1.0)          # ~6 bounce periods of 0.155
+    assert 0 <= vol - area * 1.0 <= area * v * REST_STEP
+    assert bulk == pytest.approx(2 * vol - area, abs=1e-12)   # one sphere: 2 <z> = 2 z = 2 V / A - 1
+    assert ke == pytest.approx(h, abs=v * REST_STEP)          # m g h, all kinetic at the bottom
+    assert events >= 6                                        # it bounced on the copy ...
+    assert sim.time == 0.0 and sim.volume == pytest.approx(area * (1.0 + h))   # ... not on the original
+
+
+def test_the_rest_window_measures_on_a_copy_and_leaves_the_run_bitwise_alone():
+    """A converged rule with a rest window taps the same trajectory as the rule without one
+    (the window runs on a copy), stops at the same time, and measures V no higher than at its
+    stop (the window's first sample is the stop), every tap of a run_taps series."""
+    plain_rule, windowed = Converged(), Converged(volume_window=1.0)
+    bed = prepare_bed(120, 0.2, restitution=POWER, settle_time=150.0, seed=2, settling=plain_rule)
+    twin = Simulation.from_state(bed.state(), box=bed.box, wall=True, gravity=1.0, restitution=POWER)
+    twin.preparation = bed.preparation
+    a = run_taps(bed, 2.0, taps=2, interval=150.0, settling=plain_rule)
+    b = run_taps(twin, 2.0, taps=2, interval=150.0, settling=windowed)
+    for k, x in bed.state().items():
+        assert np.array_equal(x, twin.state()[k]), k                   # the same run, bitwise
+    assert np.array_equal(a.settle_times, b.settle_times) and np.array_equal(a.settled, b.settled)
+    assert np.all(b.volumes[1:] <= a.volumes[1:]) and np.any(b.volumes[1:] < a.volumes[1:])
+    assert np.all(b.events[1:] > a.events[1:])                          # the window's events are counted
+    assert b.volumes[0] == a.volumes[0]                                 # tap 0: this preparation had no window
+
+
+def test_a_bad_rest_window_is_a_named_scene_error_and_old_scenes_keep_their_text():
+    from edmd.scene import Scene, SceneError
+
+    scene = Scene.loads(STUDY_SCENE, source="s.toml")
+    assert "volume_window" not in scene.to_toml()                      # stores from before resume
+    assert scene.varied({"settling": {"volume_window": 0.5}}).make_settling().volume_window == 0.5
+    for value, match in ((-1.0, "volume_window"), (0.0, "volume_window")):
+        with pytest.raises(SceneError, match=match):
+            Scene.loads(STUDY_SCENE.replace("kinetic_energy = 1.0", f"kinetic_energy = 1.0\nvolume_window = {value}"),
+                        source="s.toml")
+    sleep = STUDY_SCENE.replace('rule = "converged"\ncheck_every = 1.0\nwindow = 2.0\ntolerance = 0.01\n'
+                                'kinetic_energy = 1.0', 'rule = "sleep"\nvolume_window = 1.0')
+    with pytest.raises(SceneError, match="volume_window"):
+        Scene.loads(sleep, source="s.toml")
+    with pytest.raises(ValueError, match="volume_window"):
+        Converged(volume_window=float("nan"))
+
+
+def test_a_settling_study_of_a_windowed_rule_measures_the_reference_over_the_same_window(tmp_path):
+    import json
+
+    from edmd.scene import Scene
+    from edmd.settle_study import run_study
+
+    text = STUDY_SCENE.replace("kinetic_energy = 1.0", "kinetic_energy = 1.0\nvolume_window = 0.5")
+    scene = Scene.loads(text, source="study.toml")
+    records = run_study(scene, tmp_path / "w", beds=2, warmup=0, factors=(2.0,), quiet=True, log=lambda m: None)
+    for r in (json.loads(x) for x in records.read_text().splitlines()):
+        assert r["volume_window"] == 0.5 and r["same_realisation"]       # the plain wait is still the rule's run
+        assert r["volumes"] <= r["rule_instant"]["volumes"]
+        ref, at = r["reference"]["2x"], next(x for x in r["plain"] if x["t"] == r["reference"]["2x"]["t"])
+        assert ref["volumes"] <= at["volumes"] and "rest" not in at      # the reference over its own window
