@@ -446,7 +446,8 @@ def tune(out: str | os.PathLike, scene: Scene, *, windows=TUNE_WINDOWS, toleranc
         r["all_pass"] = bool(r["verdicts"]) and all(v == "passes" for v in r["verdicts"])
     result = {"scene": scene.name, "n_particles": scene.system.n_particles, "records": len(recs),
               "amplitudes": amps, "check_every": base.check_every, "kinetic_energy": base.kinetic_energy,
-              "cap": cap, "scene_window": base.window, "scene_tolerance": base.tolerance, "candidates": rows}
+              "cap": cap, "scene_window": base.window, "scene_tolerance": base.tolerance,
+              "volume_window": base.volume_window, "candidates": rows}
     (outdir / "tuning.json").write_text(json.dumps(result, indent=1))
     (outdir / "tuning.md").write_text(render_tuning(result))
     return result
@@ -462,7 +463,11 @@ def render_tuning(result: dict) -> str:
              f"rule. The scene's rule (window {result['scene_window']:g}, tolerance "
              f"{result['scene_tolerance']:g}) is marked. Verdict letters per amplitude, V then bulk V: "
              "p passes, f fails, c cannot tell. Chosen and judged on the same records: a rule picked here is "
-             "confirmed on beds it was not chosen on before a scene adopts it.", "",
+             "confirmed on beds it was not chosen on before a scene adopts it."
+             + (f" The scene's rule measures over a rest window of {result['volume_window']:g}; the records keep "
+                "V only at the checks, so every rule here, the scene's too, is replayed measuring at its stop, "
+                "against the longest wait's value at its instant: the study's own verdicts, over the window, "
+                "are in settling.md." if result.get("volume_window") else ""), "",
              "| window | tolerance | time after the tap (max) | CPU s / tap | vs the scene's rule | worst |relative| "
              "difference | verdicts | keeps every pass | passes every verdict |", "|---|---|---|---|---|---|---|---|---|"]
     for r in result["candidates"]:

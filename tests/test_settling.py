@@ -510,3 +510,6 @@ def test_a_settling_study_of_a_windowed_rule_measures_the_reference_over_the_sam
         assert r["volumes"] <= r["rule_instant"]["volumes"]
         ref, at = r["reference"]["2x"], next(x for x in r["plain"] if x["t"] == r["reference"]["2x"]["t"])
         assert ref["volumes"] <= at["volumes"] and "rest" not in at      # the reference over its own window
+    from edmd.settle_study import tune
+    tune(tmp_path / "w", scene, windows=(1.0, 2.0), tolerances=(0.01,))   # replays say what they cannot see
+    assert "rest window of 0.5" in (tmp_path / "w" / "tuning.md").read_text()
