@@ -9,7 +9,7 @@ Every ```bash block of those files is read; each `tapsuite ...` (or `.venv/bin/t
   trajectory and snapshot amplitudes, restitution law and [lammps] table, but 20 spheres,
   2 replicas x 2 taps and a short fixed interval (so a documented `--amplitude` that the
   shipped scene cannot run still fails here);
-* `--replicas`, `--taps`, `--trajectory-taps` are capped at 3, `--partitions` at 2;
+* `--replicas`, `--taps`, `--trajectory-taps` are capped at 3, `--partitions` and `--beds` at 2;
 * `tapsuite demo` gets `--scene scenes/demo.toml` (the stand-in);
 * the documented lines are alternatives as much as a sequence: a command whose `-o`
   output exists and that has neither `--resume` nor `--force` starts without it.
@@ -36,7 +36,7 @@ from edmd.scene import Scene
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 DOCUMENTS = ("README.md", "docs/running.md")
-CAP = {"--replicas": 3, "--taps": 3, "--trajectory-taps": 3, "--partitions": 2}
+CAP = {"--replicas": 3, "--taps": 3, "--trajectory-taps": 3, "--partitions": 2, "--beds": 2}
 
 
 def bash_blocks(text: str) -> list[str]:
@@ -155,6 +155,8 @@ def test_the_documents_hold_tapsuite_commands():
 def test_scaling_keeps_the_command_and_caps_its_sizes():
     argv = ["run", "edmd", "scenes/paper.toml", "-o", "small.h5", "--replicas", "200", "--taps", "50"]
     assert scaled(argv, lammps=False) == argv[:6] + ["3", "--taps", "3"]
+    settle = ["settle", "scenes/paper.toml", "-o", "s", "--beds", "64", "--warmup", "1"]
+    assert scaled(settle, lammps=False) == settle[:5] + ["2", "--warmup", "1"]
     assert scaled(["demo"], lammps=False) == ["demo", "--scene", "scenes/demo.toml", "--no-lammps"]
     # the stand-in keeps the amplitudes the documented commands refer to
     demo = Scene.loads(tiny("demo.toml"))
