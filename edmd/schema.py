@@ -552,10 +552,11 @@ SETTLING = register_table(Table("settling", required=False, implicit=True, check
     Key("kinetic_energy", "float", _C.kinetic_energy, gt=0.0, when=("rule", "converged"),
         doc="the largest kinetic energy per sphere (m g a) of a settled bed"),
     Key("volume_window", "float", None, gt=0.0, when=("rule", "converged"), default_doc="none: at the stop",
-        doc="measure the settled bed over this rest window after the rule stops: V is its smallest value "
-            "there (the top sphere at the bottom of its bounce, not caught mid-bounce), the bulk volume and "
-            "kinetic energy those of that instant; measured on a copy of the bed, so the run goes on "
-            "unperturbed ([settling.md](settling.md), \"The rest window\")"),
+        doc="measure the settled bed over this rest window after the rule stops: every sphere at the lowest "
+            "height it reaches there (the bottom of its own bounce, not caught mid-bounce), V = Lx Ly (the "
+            "highest of those + 1/2), the bulk volume and kinetic energy those of the instant the bed's top is "
+            "lowest; measured on a copy of the bed, so the run goes on unperturbed "
+            "([settling.md](settling.md), \"The rest window\")"),
     Key("sleep_speed", "float", _Z.speed, gt=0.0, when=("rule", "sleep"),
         doc="a held sphere slower than this sleeps (`edmd.SleepRule`)"),
     Key("wake_speed", "float", _Z.wake, gt=0.0, when=("rule", "sleep"), type_doc="float >= `sleep_speed`",

@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 #: Default sleep rule: a sleeping sphere's bounce height (speed^2 / 2g ~ 1e-3 a) well below
 #: the support gap. Its cost and its bias against the plain dynamics: docs/settling.md.
 SLEEP_SPEED = 0.05
@@ -93,24 +95,31 @@ def measurement(sim, seen: Settled) -> tuple[float, float, float]:
 
 
 def rest_measure(sim, window: float) -> tuple[tuple[float, float, float], int]:
-    """V as its smallest value over ``window`` after now (sampled every :data:`REST_STEP`),
-    with the bulk volume and the kinetic energy of that instant, and the events it took.
+    """V of the bed at rest over ``window`` after now, sampled every :data:`REST_STEP`: every
+    sphere at the lowest height it reaches there (the bottom of its own bounce), V = Lx Ly
+    (the highest of those + 1/2); with the bulk volume and the kinetic energy of the sampled
+    instant at which the bed's top is lowest; and the events it took.
 
     Measured on a copy of the bed (``sim.copy()``), so ``sim`` goes on from now unperturbed:
     the run's trajectory is the same with the window as without it, only what it records
-    differs. Why: the plain dynamics never stop, and a settled bed's top sphere keeps
-    bouncing on its support, so V at one instant catches it somewhere in its bounce (on
-    average +0.05 % in V at N = 250), and a longer wait, colder, catches it lower; the
-    bottom of the bounce is the packing's own volume (docs/settling.md, "The rest window")."""
+    differs. Why: the plain dynamics never stop, and a settled bed's spheres keep bouncing on
+    their supports, so V at one instant catches the top sphere somewhere in its bounce (on
+    average +0.05 % in V at N = 250), and a longer wait, colder, catches it lower. Why each
+    sphere's own lowest point and not the lowest V: a flat top layer has many spheres at
+    nearly one height, bouncing out of phase, and the top of the bed is seldom at all their
+    bottoms at once (docs/settling.md, "The rest window")."""
     copy = sim.copy()
-    best = (copy.volume, copy.bulk_volume, copy.kinetic_energy)
+    area = copy.area
+    lowest = copy.positions[:, 2].copy()
+    top, at = copy.volume, (copy.bulk_volume, copy.kinetic_energy)
     events = 0
     for _ in range(max(1, int(round(window / REST_STEP)))):
         events += copy.advance(REST_STEP)
+        np.minimum(lowest, copy.positions[:, 2], out=lowest)
         v = copy.volume
-        if v < best[0]:
-            best = (v, copy.bulk_volume, copy.kinetic_energy)
-    return best, events
+        if v < top:
+            top, at = v, (copy.bulk_volume, copy.kinetic_energy)
+    return (area * (float(lowest.max()) + 0.5), *at), events
 
 
 @dataclass(frozen=True)
@@ -132,7 +141,7 @@ class Converged:
     volume both differ by less than ``tolerance`` (relative) from their values ``window``
     earlier and the kinetic energy per sphere is below ``kinetic_energy``; at most ``cap``.
     With ``volume_window``, the tap is then measured over that rest window
-    (:func:`rest_measure`: V at the bottom of its top sphere's bounce), else at the stop.
+    (:func:`rest_measure`: every sphere at the bottom of its own bounce), else at the stop.
     """
 
     check_every: float = 5.0

@@ -460,6 +460,31 @@ def test_the_rest_window_finds_a_bouncing_sphere_at_the_bottom_of_its_bounce():
     assert sim.time == 0.0 and sim.volume == pytest.approx(area * (1.0 + h))   # ... not on the original
 
 
+def test_the_rest_window_takes_every_sphere_at_the_bottom_of_its_own_bounce():
+    """Two elastic spheres bouncing h high on the wall in antiphase (one at its apex, one at
+    contact moving up at sqrt(2 g h)): the bed's top is never at rest, its lowest instant is
+    where the two parabolas cross, 3/4 h above contact (the bulk volume and kinetic energy
+    are read there: 2 <z> = 1 + 3/2 h, each sphere m g h / 4), but each sphere's own lowest
+    point is contact, so V = Lx Ly (1/2 + 1/2) to within the sampling step's flight v dt.
+    The smallest V over the window would be 3/4 h too high."""
+    from edmd.settling import REST_STEP, rest_measure
+
+    h = 3e-3
+    v = math.sqrt(2 * h)
+    sim = Simulation([[1.5, 1.5, 0.5 + h], [4.5, 4.5, 0.5]], [[0.0, 0.0, 0.0], [0.0, 0.0, v]], (6.0, 6.0, None),
+                     wall=True, gravity=1.0, restitution=Restitution("constant", e=1.0))
+    area = 36.0
+    (vol, bulk, ke), _ = rest_measure(sim, 1.0)
+    assert 0 <= vol - area <= area * v * REST_STEP
+    assert bulk == pytest.approx(area * (1 + 1.5 * h), abs=2 * area * v * REST_STEP)
+    assert ke == pytest.approx(2 * h / 4, abs=2 * v * v * REST_STEP)
+    copy, tops = sim.copy(), []                                 # what the smallest V would read
+    for _ in range(100):
+        copy.advance(REST_STEP)
+        tops.append(copy.volume)
+    assert min(tops) - area == pytest.approx(area * 0.75 * h, abs=area * v * REST_STEP)
+
+
 def test_the_rest_window_measures_on_a_copy_and_leaves_the_run_bitwise_alone():
     """A converged rule with a rest window taps the same trajectory as the rule without one
     (the window runs on a copy), stops at the same time, and measures V no higher than at its
