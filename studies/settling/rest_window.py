@@ -3,7 +3,8 @@
     python studies/settling/rest_window.py run A FIRST_BED END_BED   # appends to rest-window/A<A>.jsonl
     python studies/settling/rest_window.py summary                   # writes rest-window/summary.md
 
-For each bed of ``scenes/reproduction.toml`` (its replicas' seeds, as ``tapsuite settle``
+For each bed of the reproduction scene as its settling study ran it (``reproduction/scene.toml``:
+the rule before the scene took the rest window; its replicas' seeds, as ``tapsuite settle``
 makes them: prepared, two warm-up taps under the rule, one more tap) this measures V at the
 rule's stop and after a plain wait of 5x the rule's time (the settling study's reference),
 each at that instant and as its smallest value over the next W = 0.25, 0.5, 1 and 2 time
@@ -22,6 +23,9 @@ from scipy import stats
 
 HERE = Path(__file__).resolve().parent / "rest-window"
 W, DT = 2.0, 0.01
+#: the scene the probe ran: the reproduction scene's rule before it took the rest window (the
+#: study's folder keeps it), so the rule's stop is measured at its instant and its events are its own
+SCENE = Path(__file__).resolve().parent / "reproduction" / "scene.toml"
 WINDOWS = (0.25, 0.5, 1.0, 2.0)
 
 
@@ -35,27 +39,35 @@ def window(sim) -> dict:
             "max": float(vs.max()), "events": int(ev)}
 
 
-def run(amplitude: float, beds: range) -> None:
+def rule_and_wait(amplitude: float, bed: int):
+    """Bed ``bed`` of the study at ``amplitude`` as ``tapsuite settle`` makes it (prepared, two
+    warm-up taps under the rule, one more tap), then from that tapped state the rule's stop
+    and a plain wait of 5x its time: (what the rule saw, the ruled bed, the waited bed)."""
     from edmd.ensemble import prepare_scene_bed
     from edmd.protocol import run_taps
     from edmd.scene import Scene, replica_seed
     from edmd.simulation import Simulation
 
-    scene = Scene.load("scenes/reproduction.toml")
+    scene = Scene.load(SCENE)
     rule, t = scene.make_settling(), scene.tapping
+    sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, bed))
+    run_taps(sim, amplitude, taps=2, interval=t.interval, layer_height=t.bottom_layer_height, settling=rule)
+    sim.tap(amplitude, t.bottom_layer_height)
+    state = sim.state()
+    common = dict(box=sim.box, wall=True, gravity=sim.gravity, restitution=sim.restitution)
+    ruled = Simulation.from_state(state, sleep=rule.sleep, **common)
+    seen = rule.settle(ruled, t.interval)
+    plain = Simulation.from_state(state, **common)
+    for _ in range(int(round(5 * seen.elapsed / rule.check_every))):
+        plain.advance(rule.check_every)
+    return seen, ruled, plain
+
+
+def run(amplitude: float, beds: range) -> None:
     HERE.mkdir(exist_ok=True)
     with open(HERE / f"A{amplitude:g}.jsonl", "a") as out:
         for bed in beds:
-            sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, bed))
-            run_taps(sim, amplitude, taps=2, interval=t.interval, layer_height=t.bottom_layer_height, settling=rule)
-            sim.tap(amplitude, t.bottom_layer_height)
-            state = sim.state()
-            common = dict(box=sim.box, wall=True, gravity=sim.gravity, restitution=sim.restitution)
-            ruled = Simulation.from_state(state, sleep=rule.sleep, **common)
-            seen = rule.settle(ruled, t.interval)
-            plain = Simulation.from_state(state, **common)
-            for _ in range(int(round(5 * seen.elapsed / rule.check_every))):
-                plain.advance(rule.check_every)
+            seen, ruled, plain = rule_and_wait(amplitude, bed)
             rec = {"A": amplitude, "bed": bed, "rule_time": seen.elapsed, "rule_events": seen.events,
                    "v_rule": ruled.volume, "v_5x": plain.volume, "rule": window(ruled), "plain": window(plain)}
             out.write(json.dumps(rec) + "\n")

@@ -21,8 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-HERE = Path(__file__).resolve().parent / "rest-window"
-W, DT = 2.0, 0.01
+from rest_window import DT, HERE, W, rule_and_wait
 
 
 def measures(sim) -> dict:
@@ -37,26 +36,9 @@ def measures(sim) -> dict:
 
 
 def run(amplitude: float, beds: range) -> None:
-    from edmd.ensemble import prepare_scene_bed
-    from edmd.protocol import run_taps
-    from edmd.scene import Scene, replica_seed
-    from edmd.simulation import Simulation
-
-    # the scene's rule without its window (the study's folder keeps that scene): V is measured here
-    scene = Scene.load(Path(__file__).resolve().parent / "reproduction" / "scene.toml")
-    rule, t = scene.make_settling(), scene.tapping
     with open(HERE / f"sphere-A{amplitude:g}.jsonl", "a") as out:
         for bed in beds:
-            sim = prepare_scene_bed(scene, replica_seed(scene.ensemble.seed, bed))
-            run_taps(sim, amplitude, taps=2, interval=t.interval, layer_height=t.bottom_layer_height, settling=rule)
-            sim.tap(amplitude, t.bottom_layer_height)
-            state = sim.state()
-            common = dict(box=sim.box, wall=True, gravity=sim.gravity, restitution=sim.restitution)
-            ruled = Simulation.from_state(state, sleep=rule.sleep, **common)
-            seen = rule.settle(ruled, t.interval)
-            plain = Simulation.from_state(state, **common)
-            for _ in range(int(round(5 * seen.elapsed / rule.check_every))):
-                plain.advance(rule.check_every)
+            _, ruled, plain = rule_and_wait(amplitude, bed)
             out.write(json.dumps({"A": amplitude, "bed": bed, "rule": measures(ruled), "plain": measures(plain)}) + "\n")
             out.flush()
 
