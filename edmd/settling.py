@@ -69,10 +69,11 @@ class SleepRule:
 
 
 # =========================================================================== settling rules
-#: The rest window's sampling step (time units sqrt(a/g)). A settled bed's top sphere bounces
-#: ~3e-3 a high under the default law (V's range over 2 time units after the converged rule
-#: stops: median 0.28-0.30 a^3 over L^2 = 75 a^2 at N = 250, docs/settling.md), a bounce of
-#: ~0.15 time units, so V sampled every 0.01 comes within ~4e-4 a of the bottom of the bounce.
+#: The rest window's sampling step (time units sqrt(a/g)). A settled bed's top bounces ~4e-3 a
+#: high under the default law (V's range over 2 time units after the converged rule stops:
+#: median 0.28-0.30 a^3 over L^2 = 75 a^2 at N = 250, docs/settling.md), a bounce of ~0.18
+#: time units at ~0.09 sqrt(g a), so a sample every 0.01 comes within ~5e-4 a (~0.04 a^3 in V)
+#: of a sphere's lowest point; most bounces are smaller and slower, and so missed by less.
 REST_STEP = 0.01
 
 

@@ -476,13 +476,29 @@ def test_the_rest_window_takes_every_sphere_at_the_bottom_of_its_own_bounce():
     area = 36.0
     (vol, bulk, ke), _ = rest_measure(sim, 1.0)
     assert 0 <= vol - area <= area * v * REST_STEP
-    assert bulk == pytest.approx(area * (1 + 1.5 * h), abs=2 * area * v * REST_STEP)
+    # the crossing is stationary in 2 <z> (both spheres at 3/4 h), so the sample misses it by
+    # ~A (dt / 2)^2, far inside 0.1 A h; at the stop 2 <z> is 1 + h, 0.5 A h away
+    assert bulk == pytest.approx(area * (1 + 1.5 * h), abs=0.1 * area * h)
+    assert abs(sim.bulk_volume - area * (1 + 1.5 * h)) > 0.4 * area * h
     assert ke == pytest.approx(2 * h / 4, abs=2 * v * v * REST_STEP)
     copy, tops = sim.copy(), []                                 # what the smallest V would read
     for _ in range(100):
         copy.advance(REST_STEP)
         tops.append(copy.volume)
     assert min(tops) - area == pytest.approx(area * 0.75 * h, abs=area * v * REST_STEP)
+
+
+def test_the_rest_window_takes_the_highest_of_the_spheres_lowest_points():
+    """One sphere bouncing 1e-4 a on the wall, one dropped from rest 2 a above contact: over a
+    1-unit window the falling sphere's lowest point is its last, 2 - 1/2 g t^2 = 1.5 a above
+    contact, so V = Lx Ly (0.5 + 1.5 + 1/2); a measure taking the lowest sphere's lowest point
+    would read the bouncing one, Lx Ly (1/2 + 1/2)."""
+    from edmd.settling import rest_measure
+
+    sim = Simulation([[1.5, 1.5, 0.5 + 1e-4], [4.5, 4.5, 2.5]], np.zeros((2, 3)), (6.0, 6.0, None), wall=True,
+                     gravity=1.0, restitution=Restitution("constant", e=1.0))
+    (vol, _, _), _ = rest_measure(sim, 1.0)
+    assert vol == pytest.approx(36.0 * 2.5, abs=1e-9)
 
 
 def test_the_rest_window_measures_on_a_copy_and_leaves_the_run_bitwise_alone():

@@ -10,7 +10,9 @@ plain wait of 5x its time), each measured over the 2 time units after it, sample
 window's first definition), and ``maxmin``, every sphere's own lowest height over the
 samples, V = Lx Ly (the highest of those + 1/2) (the definition adopted, edmd.settling.rest_measure).
 ``inst`` is V at the instant. The first 14 beds at A' = 3.6 were also sampled every 0.001
-(``*0.001``: within 3e-4 a^3 of the 0.01 values in median, so the step is not the limit).
+(``*0.001``; ``summary`` prints their change: a signed median of ~3e-4 a^3 but an absolute
+one of ~0.02, since the copies' trajectories diverge with the sampling, so it mixes the step
+and chaos).
 """
 from __future__ import annotations
 
@@ -55,6 +57,14 @@ def summary() -> str:
             head = f"| {rs[0]['A']:g} | {len(rs)} |" if k == 0 else "| | |"
             lines.append(f"{head} {what} | {d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(len(d)):.3f} | "
                          f"{np.median(d):+.3f} | {stats.ks_2samp(x, y).pvalue:.2g} |")
+        fine = [r for r in rs if "maxmin0.001" in r["rule"]]
+        for key in ("minmax", "maxmin"):
+            for side in ("rule", "plain"):
+                d = np.array([r[side][f"{key}0.001"] - r[side][f"{key}0.01"] for r in fine])
+                if len(d):
+                    lines.append(f"\n{key}, {side}: sampled every 0.001 against 0.01 ({len(fine)} beds): signed "
+                                 f"median {np.median(d):+.1e}, absolute median {np.median(abs(d)):.3f}, "
+                                 f"largest {abs(d).max():.3f} a^3")
     return "\n".join(lines) + "\n"
 
 
