@@ -340,10 +340,11 @@ def test_no_progress_bar_when_not_on_a_terminal(tmp_path):
 
 @pytest.mark.slow
 def test_the_shipped_demo_runs_to_completion_within_budget(tmp_path):
-    """Acceptance 4's second half (the README's `tapsuite demo`) runs to completion (~5.5 minutes
-    on 2 free cores, docs/running.md)."""
+    """Acceptance 4's second half (the README's `tapsuite demo`) runs to completion (~6-13
+    minutes on 2 cores, by host and load: docs/running.md)."""
     t0 = time.monotonic()
-    res = tapsuite("demo", "-o", tmp_path / "demo_output", "--quiet", cwd=tmp_path, timeout=900)
+    # the timeout only guards against a hang: ~13 min measured on a slow host beside other jobs
+    res = tapsuite("demo", "-o", tmp_path / "demo_output", "--quiet", cwd=tmp_path, timeout=2400)
     wall = time.monotonic() - t0
     assert res.returncode == 0, res.stderr
     d = tmp_path / "demo_output"
