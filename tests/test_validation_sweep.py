@@ -39,3 +39,43 @@ def test_tiny_sweep(tmp_path):
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert len(doc["points"]) == len(pts) == len(names)
     assert (tmp_path / "sweep.png").is_file() and "Pareto" in (tmp_path / "sweep.md").read_text()
+
+
+def test_rules_that_end_a_tap_run_at_the_cap_and_deviations_are_paired(tmp_path):
+    """EDMD only: the fixed rule runs at each interval, a converged table at the scene's cap
+    (3.0, not in ``intervals``); every deviation is the paired replica mean with its error,
+    recomputed here from the points' own stores; the converged point counts its unsettled taps."""
+    import numpy as np
+
+    from analysis.convergence import replica_means
+    from analysis.store import open_results
+    from edmd.scene import Scene
+
+    scene = Scene.loads(SCENE, source="sweep.toml")
+    loose = {"rule": "converged", "check_every": 1.0, "window": 2.0, "tolerance": 5e-2}
+    pts = run_sweep(scene, tmp_path, contact_times=(), intervals=(2.0, 1.5), rules=("fixed", loose),
+                    log=lambda *a: None)
+    assert [(p.settings["settling"], p.settings["interval"]) for p in pts] == [
+        ("fixed", 2.0), ("fixed", 1.5), (loose, 3.0)]
+    assert [p.reference for p in pts] == [True, False, False] and all(p.error is None for p in pts)
+    ref, short, conv = pts
+    assert ref.deviation == 0.0 and ref.deviation_se == 0.0
+
+    def replica_phi(p, a):
+        res = open_results(tmp_path / "points" / f"{p.name}.h5")
+        first = res.taps - res.taps // 2 + 1
+        return replica_means(res.n_particles * np.pi / 6 / res.volumes(a), first, res.completed(a))
+
+    for p in (short, conv):
+        for a in scene.tapping.amplitudes:
+            d = replica_phi(p, a) - replica_phi(ref, a)
+            assert p.difference[repr(a)] == pytest.approx(d.mean(), rel=1e-12, abs=1e-15)
+            assert p.difference_se[repr(a)] == pytest.approx(d.std(ddof=1) / np.sqrt(d.size), rel=1e-12)
+        worst = max(p.difference, key=lambda k: abs(p.difference[k]))
+        assert p.deviation == abs(p.difference[worst]) and p.deviation_se == p.difference_se[worst]
+    assert ref.unsettled == {} and short.unsettled == {}  # the fixed rule checks nothing
+    n = scene.ensemble.replicas * (scene.tapping.taps + 1)  # the prepared bed is settled by the rule too
+    assert set(conv.unsettled) == {repr(a) for a in scene.tapping.amplitudes}
+    assert all(measured == n and 0 <= k <= measured for k, measured in conv.unsettled.values())
+    table = (tmp_path / "sweep.md").read_text()
+    assert "converged check_every=1 window=2 tolerance=0.05" in table and "± " in table

@@ -3,17 +3,24 @@ deviation of <phi>(A) from the most accurate EDMD result, and the Pareto front.
 
 Grid (every point is a full ensemble run of the scene with one setting changed):
 
-* LAMMPS: ``contact_time`` x ``timestep_fraction`` (the ``[lammps]`` table);
-* EDMD: tap ``interval`` (the cap) x settling rule (``[settling] rule``: fixed, converged,
-  sleep; docs/settling.md) x restitution law (``[restitution]``).
+* LAMMPS: ``contact_time`` x ``timestep_fraction`` (the ``[lammps]`` table), each tap ended
+  as the scene's ``[lammps]`` table says (at rest by default) within the scene's cap;
+* EDMD: settling rule (``[settling]``: a rule name with its defaults, or a whole table such
+  as a looser converged rule; docs/settling.md) x restitution law (``[restitution]``). A rule
+  that ends the interval itself (converged, sleep) runs at the scene's ``[tapping] interval``,
+  the cap; the ``fixed`` rule runs at each of ``intervals``, which are then its speed knob.
 
-The reference is the EDMD point with the longest interval, the scene's own settling rule
-and law. For every point: CPU seconds of this process per tap per replica (one core,
-``time.process_time``; wall seconds are recorded beside them, but a shared machine's wall
-time measures the neighbours), <phi>(A) per amplitude (per replica the mean over the last half of the
-taps, then over replicas) with its standard error, and the deviation
-max_A |<phi>(A) - <phi>_ref(A)|. A point is on the Pareto front when no other point is
-both cheaper and closer to the reference.
+The reference is the scene's own rule and law (a scene whose own rule is ``fixed``: the
+longest interval). For every point: CPU seconds of this process per tap per replica (one
+core, ``time.process_time``; wall seconds are recorded beside them, but a shared machine's
+wall time measures the neighbours), <phi>(A) per amplitude (per replica the mean over the
+last half of the taps, then over replicas) with its standard error, how many measurements
+reached the cap unsettled, and the deviation from the reference: per amplitude the paired
+mean difference over replicas (every point runs the scene's seeds, so replica r of every
+point starts from the same preparation protocol and seed; under the same law, from the same
+bed) with its standard error, and the deviation max_A |d(A)| with the error of that A's d.
+A point is on the Pareto front when no other point is both cheaper and closer to the
+reference.
 
 :func:`run_sweep` writes ``sweep.json``, ``sweep.md`` and ``sweep.png`` into a directory,
 with each point's results file beside them (``points/<name>.h5``). It is resumable: each
@@ -32,7 +39,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from analysis.convergence import mean_se, replica_means
+from analysis.io import settling_counts
 from analysis.render import json_safe
 from analysis.store import open_results
 from edmd.ensemble import run_ensemble
@@ -51,17 +61,29 @@ class SweepPoint:
     phi: dict = field(default_factory=dict)      # repr(A) -> <phi>
     phi_se: dict = field(default_factory=dict)
     deviation: float = math.nan
+    deviation_se: float = math.nan               # the standard error of the paired d at the A of the max
+    difference: dict = field(default_factory=dict)     # repr(A) -> paired <phi> - <phi>_ref
+    difference_se: dict = field(default_factory=dict)
+    unsettled: dict = field(default_factory=dict)      # repr(A) -> [unsettled, measured]
     reference: bool = False
     pareto: bool = False
     error: str | None = None
 
 
+def _rule_name(rule) -> str:
+    return rule if isinstance(rule, str) else str(rule["rule"])
+
+
 def _variant(scene, *, lammps=None, interval=None, settling=None, restitution=None, name="variant"):
-    """One grid point's scene: :meth:`edmd.scene.Scene.varied` (the one way to vary a scene)."""
+    """One grid point's scene: :meth:`edmd.scene.Scene.varied` (the one way to vary a scene).
+    ``settling``: a rule name (the scene's own table if it is the scene's rule, else the
+    rule's defaults) or a whole ``[settling]`` table."""
     changes, replace = {}, {}
     if interval is not None:
         changes["tapping"] = {"interval": float(interval)}
-    if settling is not None and settling != scene.settling.rule:  # another rule, with its defaults
+    if isinstance(settling, dict):
+        replace["settling"] = dict(settling)
+    elif settling is not None and settling != scene.settling.rule:  # another rule, with its defaults
         replace["settling"] = {"rule": settling}
     if restitution is not None:
         replace["restitution"] = dict(restitution)
@@ -76,22 +98,26 @@ def sweep_points(scene, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 / 10, 
                  intervals=None, rules=None, laws=None, extra_lammps=()):
     """The grid as (SweepPoint, scene variant) pairs; the first is the EDMD reference.
 
-    ``extra_lammps``: more LAMMPS points, each a dict of ``contact_time``,
-    ``timestep_fraction`` and optionally ``interval``.
+    ``rules``: rule names or ``[settling]`` tables; the scene's own rule is always in the
+    grid, first. ``intervals``: the ``fixed`` rule's intervals (default: the scene's); every
+    other rule runs at the scene's cap. ``extra_lammps``: more LAMMPS points, each a dict of
+    ``contact_time``, ``timestep_fraction`` and optionally ``interval``.
     """
-    intervals = tuple(intervals) if intervals else (scene.tapping.interval,)
+    cap = float(scene.tapping.interval)
+    intervals = tuple(float(i) for i in intervals) if intervals else (cap,)
     own = scene.settling.rule
     rules = [own] + [r for r in (rules or ("fixed", "converged", "sleep")) if r != own]
     laws = list(laws) if laws else [dict(scene.restitution)]
     out = []
-    ref_interval = max(intervals)
     for law in [dict(scene.restitution)] + [l for l in laws if dict(l) != dict(scene.restitution)]:
-        for iv in sorted(intervals, reverse=True):
-            for rule in rules:
+        for rule in rules:
+            fixed = _rule_name(rule) == "fixed"
+            for iv in (sorted(intervals, reverse=True) if fixed else (cap,)):
                 settings = {"interval": iv, "settling": rule, "restitution": law}
                 name = f"edmd-{len(out):02d}"
                 p = SweepPoint(name, "edmd", settings)
-                p.reference = (law == dict(scene.restitution) and iv == ref_interval and rule == own)
+                p.reference = (law == dict(scene.restitution) and rule == own
+                               and (own != "fixed" or iv == max(intervals)))
                 try:
                     variant = _variant(scene, interval=iv, settling=rule, restitution=law, name=name)
                 except Exception as exc:  # noqa: BLE001 - e.g. a window longer than the interval
@@ -122,14 +148,29 @@ def sweep_points(scene, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 / 10, 
     return out
 
 
-def _phi(path, tail_frac: float = 0.5):
+def _measure(path, tail_frac: float = 0.5) -> dict:
+    """A finished point's results: <phi>(A) ± s.e., the replicas' own tail means (for the
+    paired difference) and [unsettled, measured] per amplitude."""
     res = open_results(path)
     nv = res.n_particles * math.pi / 6.0
     first = max(1, res.taps - max(1, int(res.taps * tail_frac)) + 1)
-    phi, se = {}, {}
+    phi, se, reps = {}, {}, {}
     for a in res.amplitudes:
-        phi[repr(a)], se[repr(a)], _ = mean_se(replica_means(nv / res.volumes(a), first, res.completed(a)))
-    return phi, se
+        m = replica_means(nv / res.volumes(a), first, res.completed(a))
+        phi[repr(a)], se[repr(a)], _ = mean_se(m)
+        reps[repr(a)] = [float(x) for x in m]
+    counts = settling_counts(res)
+    unsettled = {repr(a): [c["unsettled"], c["measured"]] for a, c in counts.items()}
+    return {"phi": phi, "phi_se": se, "phi_replicas": reps, "unsettled": unsettled}
+
+
+def paired_difference(values, reference) -> tuple[float, float]:
+    """Mean and standard error of ``values[r] - reference[r]`` over replicas (nan when fewer
+    than two pairs)."""
+    d = np.asarray(values, float) - np.asarray(reference, float)
+    if d.size < 2:
+        return (float(d.mean()) if d.size else math.nan), math.nan
+    return float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size))
 
 
 def pareto_front(points: list[SweepPoint]) -> None:
@@ -174,6 +215,8 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
     units = scene.ensemble.replicas * len(scene.tapping.amplitudes) * scene.tapping.taps
     for p, variant in grid:
         key = _key(p.settings)
+        if key in timings and "error" not in timings[key] and "phi_replicas" not in timings[key]:
+            del timings[key]  # a point of the old sweep (no per-replica values): run it again
         if key not in timings and key in skip:
             p.error = skip[key]
             continue
@@ -196,7 +239,7 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
             else:
                 timings[key] = {"cpu": (time.process_time() - c0) / units,
                                 "wall": (time.perf_counter() - w0) / units}
-                timings[key]["phi"], timings[key]["phi_se"] = _phi(path)
+                timings[key].update(_measure(path))
             _save(tfile, timings)
         t = timings[key]
         if "error" in t:
@@ -204,13 +247,20 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
             log(f"tapsuite sweep: {p.name} {p.settings}: {p.error}")
         else:
             p.seconds_per_tap, p.phi, p.phi_se = t["cpu"], t["phi"], t["phi_se"]
+            p.unsettled = t.get("unsettled", {})
             log(f"tapsuite sweep: {p.name} {p.settings}: {p.seconds_per_tap:.3g} CPU s/tap")
     points = [p for p, _ in grid]
     ref = next(p for p in points if p.reference)
-    if ref.error is None and ref.phi:
+    ref_reps = timings.get(_key(ref.settings), {}).get("phi_replicas", {})
+    if ref.error is None and ref_reps:
         for p in points:
-            if p.error is None and p.phi:
-                p.deviation = max(abs(p.phi[k] - ref.phi[k]) for k in ref.phi)
+            reps = timings.get(_key(p.settings), {}).get("phi_replicas", {}) if p.error is None else {}
+            if not reps:
+                continue
+            for k in ref_reps:
+                p.difference[k], p.difference_se[k] = paired_difference(reps[k], ref_reps[k])
+            worst = max(ref_reps, key=lambda k: abs(p.difference[k]))
+            p.deviation, p.deviation_se = abs(p.difference[worst]), p.difference_se[worst]
     pareto_front(points)
     _write(points, scene, out, timings)
     if not keep_points:
@@ -233,7 +283,11 @@ def point_label(p: SweepPoint, scene) -> str:
         lw = f"thr u_c={law['u_c']:g}"
     else:
         lw = str(law.get("law"))
-    return f"E {lw} T={s['interval']:g} {s.get('settling', 'fixed')}"
+    rule = s.get("settling", "fixed")
+    if isinstance(rule, dict):  # a whole table: its name and what it sets
+        rule = " ".join([str(rule["rule"])] + [f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
+                                               for k, v in rule.items() if k != "rule"])
+    return f"E {lw} T={s['interval']:g} {rule}"
 
 
 def _write(points, scene, out: Path, timings: dict) -> None:
@@ -242,14 +296,14 @@ def _write(points, scene, out: Path, timings: dict) -> None:
     import matplotlib.pyplot as plt
 
     ref = next(p for p in points if p.reference)
-    se_ref = max(ref.phi_se.values()) if ref.phi_se else math.nan
     doc = {"scene": str(scene.source), "n_particles": scene.system.n_particles,
            "replicas": scene.ensemble.replicas, "taps": scene.tapping.taps,
            "amplitudes": list(scene.tapping.amplitudes),
-           "deviation": "max over A of |<phi>(A) - <phi>_ref(A)|, <phi> from V = Lx Ly (max z + 1/2), "
-                        "per replica the mean over the second half of the taps",
+           "deviation": "max over A of |d(A)|, d(A) the paired mean over replicas of <phi>_r(A) - "
+                        "<phi>_ref,r(A) (replica r of every point runs the scene's seed r), <phi>_r from "
+                        "V = Lx Ly (max z + 1/2), the mean over the second half of replica r's taps; "
+                        "deviation_se: the standard error of that A's d",
            "cost": "CPU seconds of one process per tap per replica (wall in 'wall_seconds_per_tap')",
-           "reference_standard_error": se_ref,
            "points": []}
     for p in points:
         d = dataclasses.asdict(p)
@@ -262,8 +316,10 @@ def _write(points, scene, out: Path, timings: dict) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     for eng, mk, c in (("edmd", "o", "C0"), ("lammps", "s", "C3")):
         ps = [p for p in ok if p.engine == eng and not p.reference]
-        ax.scatter([p.seconds_per_tap for p in ps], [p.deviation for p in ps], marker=mk, c=c,
-                   label=eng, alpha=0.8, zorder=3)
+        ax.errorbar([p.seconds_per_tap for p in ps], [p.deviation for p in ps],
+                    yerr=[p.deviation_se if math.isfinite(p.deviation_se) else 0.0 for p in ps],
+                    fmt=mk, c=c, ms=5, elinewidth=0.8, capsize=2, label=f"{eng} (± s.e. of the paired d)",
+                    alpha=0.8, zorder=3)
     if ref in ok:
         ax.scatter([ref.seconds_per_tap], [0.0], marker="*", s=160, c="k", label="EDMD reference", zorder=4)
     front = sorted((p for p in ok if p.pareto), key=lambda p: p.seconds_per_tap)
@@ -271,8 +327,6 @@ def _write(points, scene, out: Path, timings: dict) -> None:
             where="post", label="Pareto front")
     ax.scatter([p.seconds_per_tap for p in front], [p.deviation for p in front], s=120,
                facecolors="none", edgecolors="k", zorder=5)
-    if math.isfinite(se_ref):
-        ax.axhspan(0, 2 * se_ref, color="0.85", zorder=0, label="2 x s.e. of the reference (noise)")
     for p in ok:
         ax.annotate(point_label(p, scene), (p.seconds_per_tap, p.deviation), fontsize=5.5,
                     xytext=(3, 2), textcoords="offset points")
@@ -280,7 +334,7 @@ def _write(points, scene, out: Path, timings: dict) -> None:
     ax.set_yscale("symlog", linthresh=0.01, linscale=0.5)
     ax.set_ylim(-0.001, 1.0)
     ax.set_xlabel("cost: CPU seconds per tap per replica (one core)")
-    ax.set_ylabel(r"max$_A$ |<phi>(A) - <phi>$_{ref}$(A)|")
+    ax.set_ylabel(r"deviation max$_A$ |d(A)| of the packing fraction $\phi$ (dimensionless)")
     ax.set_title(f"N = {scene.system.n_particles}, {scene.ensemble.replicas} replicas x "
                  f"{scene.tapping.taps} taps, A = {list(scene.tapping.amplitudes)}", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
@@ -292,15 +346,23 @@ def _write(points, scene, out: Path, timings: dict) -> None:
     lines = [f"# Speed/accuracy sweep: {scene.source}", "",
              f"N = {scene.system.n_particles}, {scene.ensemble.replicas} replicas, "
              f"{scene.tapping.taps} taps, A = {list(scene.tapping.amplitudes)}. "
-             f"Deviation: {doc['deviation']}; cost: {doc['cost']}.", "",
+             f"Deviation: {doc['deviation']}; cost: {doc['cost']}. Unsettled: the measurements "
+             "that reached the cap before the point's rule saw the packing settle, the prepared beds "
+             "included (blank where the "
+             "rule checks nothing: fixed).", "",
              "| point | settings | CPU s/tap | " + " | ".join(f"<phi>({a})" for a in amps)
-             + " | deviation | Pareto | note |",
-             "|---|---|---|" + "---|" * len(amps) + "---|---|---|"]
+             + " | " + " | ".join(f"d({a})" for a in amps) + " | unsettled | deviation | Pareto | note |",
+             "|---|---|---|" + "---|" * (2 * len(amps)) + "---|---|---|---|"]
     for p in points:
         cost = f"{p.seconds_per_tap:.3g}" if math.isfinite(p.seconds_per_tap) else ""
         phis = " | ".join(f"{p.phi[a]:.4f} ± {p.phi_se[a]:.4f}" if a in p.phi else "" for a in amps)
-        dev = "ref" if p.reference else (f"{p.deviation:.4f}" if math.isfinite(p.deviation) else "")
-        lines.append(f"| {p.name} | {point_label(p, scene)} | {cost} | {phis} | {dev} | "
+        diffs = " | ".join("" if p.reference or a not in p.difference else
+                           f"{p.difference[a]:+.4f} ± {p.difference_se[a]:.4f}" for a in amps)
+        dev = "ref" if p.reference else (f"{p.deviation:.4f} ± {p.deviation_se:.4f}"
+                                         if math.isfinite(p.deviation) else "")
+        uns = sum(v[0] for v in p.unsettled.values()), sum(v[1] for v in p.unsettled.values())
+        unsettled = f"{uns[0]} of {uns[1]}" if p.unsettled else ""
+        lines.append(f"| {p.name} | {point_label(p, scene)} | {cost} | {phis} | {diffs} | {unsettled} | {dev} | "
                      f"{'yes' if p.pareto else ''} | {(p.error or '')[:90]} |")
     lines += ["", "![sweep](sweep.png)"]
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
