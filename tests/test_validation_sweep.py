@@ -79,3 +79,20 @@ def test_rules_that_end_a_tap_run_at_the_cap_and_deviations_are_paired(tmp_path)
     assert all(measured == n and 0 <= k <= measured for k, measured in conv.unsettled.values())
     table = (tmp_path / "sweep.md").read_text()
     assert "converged check_every=1 window=2 tolerance=0.05" in table and "± " in table
+
+
+def test_a_point_costs_its_taps_not_its_preparation(tmp_path):
+    """The cost per tap leaves the preparation out (tap 0's events): a point's CPU per tap is
+    its run's CPU per tap times the taps' share of its events, which the store gives."""
+    import numpy as np
+
+    from analysis.store import open_results
+    from edmd.scene import Scene
+
+    scene = Scene.loads(SCENE, source="sweep.toml")
+    run_sweep(scene, tmp_path, contact_times=(), intervals=(2.0,), rules=("fixed",), log=lambda *a: None)
+    t = next(iter(json.loads((tmp_path / "timings.json").read_text()).values()))
+    res = open_results(tmp_path / "points" / "edmd-00.h5")
+    ev = np.concatenate([res.events(a)[res.completed(a)] for a in res.amplitudes])
+    assert 0 < t["tap_share"] < 1 and t["tap_share"] == pytest.approx(ev[:, 1:].sum() / ev.sum(), rel=1e-12)
+    assert t["cpu"] == pytest.approx(t["cpu_with_preparation"] * t["tap_share"], rel=1e-12)

@@ -12,8 +12,9 @@ Grid (every point is a full ensemble run of the scene with one setting changed):
 
 The reference is the scene's own rule and law (a scene whose own rule is ``fixed``: the
 longest interval). For every point: CPU seconds of this process per tap per replica (one
-core, ``time.process_time``; wall seconds are recorded beside them, but a shared machine's
-wall time measures the neighbours), <phi>(A) per amplitude (per replica the mean over the
+core, ``time.process_time``; the preparation left out by the taps' share of the events; wall
+seconds are recorded beside them, but a shared machine's wall time measures the
+neighbours), <phi>(A) per amplitude (per replica the mean over the
 last half of the taps, then over replicas) with its standard error, how many measurements
 reached the cap unsettled, and the deviation from the reference: per amplitude the paired
 mean difference over replicas (every point runs the scene's seeds, so replica r of every
@@ -161,7 +162,10 @@ def _measure(path, tail_frac: float = 0.5) -> dict:
         reps[repr(a)] = [float(x) for x in m]
     counts = settling_counts(res)
     unsettled = {repr(a): [c["unsettled"], c["measured"]] for a, c in counts.items()}
-    return {"phi": phi, "phi_se": se, "phi_replicas": reps, "unsettled": unsettled}
+    # the taps' share of the run's events (EDMD) or timesteps (LAMMPS): tap 0 is the preparation
+    events = np.concatenate([res.events(a)[res.completed(a)] for a in res.amplitudes])
+    share = float(events[:, 1:].sum() / events.sum()) if events.sum() > 0 else 1.0
+    return {"phi": phi, "phi_se": se, "phi_replicas": reps, "unsettled": unsettled, "tap_share": share}
 
 
 def paired_difference(values, reference) -> tuple[float, float]:
@@ -215,8 +219,8 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
     units = scene.ensemble.replicas * len(scene.tapping.amplitudes) * scene.tapping.taps
     for p, variant in grid:
         key = _key(p.settings)
-        if key in timings and "error" not in timings[key] and "phi_replicas" not in timings[key]:
-            del timings[key]  # a point of the old sweep (no per-replica values): run it again
+        if key in timings and "error" not in timings[key] and "tap_share" not in timings[key]:
+            del timings[key]  # a point of an older sweep (no per-replica values, no tap share): run it again
         if key not in timings and key in skip:
             p.error = skip[key]
             continue
@@ -237,9 +241,12 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
             except Exception as exc:  # noqa: BLE001 - a failed point is a result of the sweep
                 timings[key] = {"error": f"{type(exc).__name__}: {str(exc)[:400]}"}
             else:
-                timings[key] = {"cpu": (time.process_time() - c0) / units,
-                                "wall": (time.perf_counter() - w0) / units}
-                timings[key].update(_measure(path))
+                cpu, wall = (time.process_time() - c0) / units, (time.perf_counter() - w0) / units
+                timings[key] = _measure(path)
+                # the cost of a tap: the run's CPU times the taps' share of its events (the
+                # preparation excluded; an event's cost taken as the same in both)
+                timings[key].update(cpu=cpu * timings[key]["tap_share"], cpu_with_preparation=cpu,
+                                    wall=wall)
             _save(tfile, timings)
         t = timings[key]
         if "error" in t:
@@ -303,7 +310,10 @@ def _write(points, scene, out: Path, timings: dict) -> None:
                         "<phi>_ref,r(A) (replica r of every point runs the scene's seed r), <phi>_r from "
                         "V = Lx Ly (max z + 1/2), the mean over the second half of replica r's taps; "
                         "deviation_se: the standard error of that A's d",
-           "cost": "CPU seconds of one process per tap per replica (wall in 'wall_seconds_per_tap')",
+           "cost": "CPU seconds of one process per tap per replica, the preparation excluded: the run's "
+                   "CPU times the taps' share of its events or timesteps (an event taken to cost the same "
+                   "in the preparation and the taps; a LAMMPS point's EDMD preparation stays in). Wall "
+                   "seconds, the preparation included, in 'wall_seconds_per_tap'",
            "points": []}
     for p in points:
         d = dataclasses.asdict(p)
