@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_settling.py [--json OUT.json] [--sizes 250,1000,4000]
                                                   [--amplitudes 6,8] [--beds 2] [--plain-factor 2]
+                                                  [--plain-long-max 1000]
 
 For each bed size N and amplitude A, on ``--beds`` prepared beds of the paper's protocol
 (phi0 = 0.2, the default law), one warm-up tap and then one measured tap from the same
@@ -12,8 +13,9 @@ tapped state under
 * ``converged``: the default settling rule (docs/settling.md),
 * ``sleep``: sleeping spheres (fast, biased: docs/settling.md),
 * ``plain_long``: the plain wait of ``--plain-factor`` x the converged rule's time (the
-  no-shortcut reference of the settling study; skipped above N = 1000, where it costs
-  minutes per tap).
+  no-shortcut reference of the settling study; skipped above ``--plain-long-max`` spheres,
+  default 1000, since at N = 4000 it costs minutes per tap:
+  ``--sizes 4000 --plain-long-max 4000 --json benchmarks/results/settling-n4000.json`` measures it).
 
 CPU seconds are process time (the machine is shared), events are the engine's. A timing,
 never a test; the numbers go to docs/settling.md and benchmarks/results/settling.json.
@@ -43,7 +45,7 @@ def one(tapped: dict, box, rule, cap: float) -> dict:
             "settled": seen.settled, "volume": sim.volume, "bulk_volume": sim.bulk_volume}
 
 
-def bench(n: int, amplitude: float, beds: int, plain_factor: float) -> dict:
+def bench(n: int, amplitude: float, beds: int, plain_factor: float, plain_long_max: int = 1000) -> dict:
     rows: dict[str, list] = {"fixed20": [], "converged": [], "sleep": [], "plain_long": []}
     for b in range(beds):
         bed = prepare_bed(n, 0.2, restitution=LAW, settle_time=CAP, seed=1000 + b, settling=Converged())
@@ -54,7 +56,7 @@ def bench(n: int, amplitude: float, beds: int, plain_factor: float) -> dict:
         conv = one(tapped, box, Converged(), CAP)
         rows["converged"].append(conv)
         rows["sleep"].append(one(tapped, box, Sleeping(SleepRule()), CAP))
-        if n <= 1000:
+        if n <= plain_long_max:
             rows["plain_long"].append(one(tapped, box, FixedInterval(), plain_factor * conv["time"]))
     out = {}
     base = statistics.mean(r["cpu"] for r in rows["fixed20"])
@@ -77,13 +79,16 @@ def main(argv=None) -> int:
     p.add_argument("--amplitudes", default="6,8")
     p.add_argument("--beds", type=int, default=2)
     p.add_argument("--plain-factor", type=float, default=2.0)
+    p.add_argument("--plain-long-max", type=int, default=1000,
+                   help="largest N at which the plain long wait runs (default 1000)")
     a = p.parse_args(argv)
-    result = header("settling", beds=a.beds, plain_factor=a.plain_factor, cases={})
+    result = header("settling", beds=a.beds, plain_factor=a.plain_factor, plain_long_max=a.plain_long_max,
+                    cases={})
     result["date"] = result["time"][:10]
     for n in (int(x) for x in a.sizes.split(",")):
         for amp in (float(x) for x in a.amplitudes.split(",")):
             key = f"N{n}_A{amp:g}"
-            result["cases"][key] = bench(n, amp, a.beds, a.plain_factor)
+            result["cases"][key] = bench(n, amp, a.beds, a.plain_factor, a.plain_long_max)
             print(json.dumps({key: result["cases"][key]}), flush=True)
     write_json(result, a.json)
     print(dump(result))
