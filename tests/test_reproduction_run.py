@@ -1,5 +1,5 @@
 """studies/reproduction/run.py's stop rule: the run ends once the planned replicas are complete
-at every amplitude (the N = 250 part stops at 80 of its scene's 96)."""
+at every amplitude (the N = 250 part stops at 40 of its scene's 96, the N = 1000 part at 6 of 12)."""
 import importlib.util
 from pathlib import Path
 
@@ -32,7 +32,7 @@ def test_the_run_stops_only_when_the_first_replicas_are_complete_at_every_amplit
     q = _store(tmp_path / "gap.h5", [(1.0, 0), (2.0, 0), (1.0, 2), (2.0, 2)])
     assert not run.first_replicas_done(q, 2)             # replica 1 missing: not "any 2 replicas"
     assert not run.first_replicas_done(tmp_path / "none.h5", 1)
-    assert run.PARTS["n250"][3] == 80                    # the README's plan
+    assert run.PARTS["n250"][3] == 40 and run.PARTS["n1000"][3] == 6   # the README's plan
 
 
 def test_a_unit_that_fails_stops_the_run_one_replica_past_the_plan(tmp_path):

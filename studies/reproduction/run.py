@@ -15,7 +15,7 @@ measured taps per CPU second.
 ``--replicas R`` (default: the part's planned count, below) ends the run once replicas
 0..R-1 are complete at every amplitude: the store is read every ``POLL`` seconds and tapsuite
 is stopped as by a SIGTERM (at most one unit per worker beyond them is lost in flight). The
-N = 250 part stops at 80 of its scene's 96 replicas (README, "Design"). A unit below R that
+N = 250 part stops at 40 of its scene's 96 replicas, the N = 1000 part at 6 of 12 (README, "Design"). A unit below R that
 fails (a failing unit does not stop tapsuite) stops the run once replica R is complete at every
 amplitude, with exit status 1 and the failed units named and logged: a run never goes more than
 one replica past its plan.
@@ -44,8 +44,9 @@ ROOT = HERE.parents[1]
 LOG = HERE / "logs" / "runs.jsonl"
 #: The study's parts: (scene, store, the core-hours projected when the study was sized, the
 #: replicas to run: README.md, docs/performance-ensemble.md), paths relative to the repository root.
-PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 16.7, 80),
-         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.3, 12)}
+#: Re-sized on 2026-12-18 at this host's measured 0.87 CPU s per settled tap (README, "Design").
+PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 14.5, 40),
+         "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.2, 6)}
 POLL = 60.0
 
 
