@@ -12,6 +12,12 @@ taps at its middle amplitude, run now; ``ratio`` is the study's taps per CPU sec
 (near 1 when the study's taps cost what a fresh replica's do; the first taps of a replica,
 compacting from the loose prepared bed, cost more than its later ones).
 
+The budget (about 24 core-hours, README "Design") is charged with more than the current
+stores: ``budget`` adds the logged runs of stores since replaced (another creation time) and
+the settling studies run for the study (``SETTLING_CHARGED``, from their records' CPU:
+each record's 5x plain wait, which continues the rule's tap; the bed's preparation and
+warm-up taps are not recorded, so this part is a lower bound).
+
     .venv/bin/python benchmarks/bench_reproduction.py --baseline --json benchmarks/results/reproduction.json
     (an interrupted run's units in flight are lost and their CPU counted: the rate is a lower
     bound by up to one unit per interrupted run; interrupted_runs counts them)
@@ -35,6 +41,46 @@ _spec = importlib.util.spec_from_file_location("reproduction_run", ROOT / "studi
 _run = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_run)
 LOG, PARTS = _run.LOG, _run.PARTS
+#: settling studies run for the reproduction (studies/settling/<folder>, and which records):
+#: the scene's rule at 64 beds (before and with the rest window), its late taps, and the
+#: paper study's beds 8-11 at A = 4.5 and 8 (run for the N = 1000 scene's 12 replicas). The
+#: rest-window probes record no CPU (~0.8 core-hours, README), so they are not counted here.
+SETTLING_CHARGED = {"reproduction": None, "reproduction-late": None, "reproduction-rest": None,
+                    "paper": lambda r: float(r["amplitude"]) in (4.5, 8.0) and int(r["bed"]) >= 8}
+BUDGET_CORE_HOURS = 24.0
+
+
+def record_cpu(rec: dict) -> float:
+    """CPU seconds of one settling record: its longest plain wait (which continues the rule's
+    tap, so it includes it), or the rule's own when it has none."""
+    ref = rec.get("reference") or {}
+    longest = max((v.get("cpu", 0.0) for v in ref.values() if isinstance(v, dict)), default=0.0)
+    return float(longest or rec.get("rule_cpu", 0.0))
+
+
+def settling_charged() -> dict:
+    out = {}
+    for name, keep in SETTLING_CHARGED.items():
+        f = ROOT / "studies" / "settling" / name / "records.jsonl"
+        recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()] if f.exists() else []
+        recs = [r for r in recs if keep is None or keep(r)]
+        out[name] = {"records": len(recs), "core_hours": sum(record_cpu(r) for r in recs) / 3600.0}
+    return out
+
+
+def budget(parts: dict, log: list[dict]) -> dict:
+    """Core-hours charged to the study: the current stores' logged runs, runs of stores since
+    replaced, and the settling studies; against the budget and with the plan still to go."""
+    current = {p: r.get("core_hours_spent", 0.0) for p, r in parts.items()}
+    created = {p: r.get("created") for p, r in parts.items()}
+    replaced = sum(x["cpu_seconds"] for x in log
+                   if x["after"].get("created") != created.get(x["part"])) / 3600.0
+    settle = settling_charged()
+    spent = sum(current.values()) + replaced + sum(v["core_hours"] for v in settle.values())
+    to_go = sum(r.get("core_hours_to_go", 0.0) for r in parts.values() if math.isfinite(r.get("core_hours_to_go", 0.0)))
+    return {"budget_core_hours": BUDGET_CORE_HOURS, "current_stores": current,
+            "replaced_stores": replaced, "settling_studies": settle, "spent": spent,
+            "to_go_at_measured_rate": to_go, "total_projected": spent + to_go}
 
 
 def measured(part: str, log: list[dict]) -> dict:
@@ -55,7 +101,8 @@ def measured(part: str, log: list[dict]) -> dict:
     cpu_s = sum(x["cpu_seconds"] for x in runs)
     rate = logged_taps / cpu_s if cpu_s > 0 and logged_taps > 0 else math.nan
     per_unit = cpu_s / logged_units if logged_units else math.nan
-    return {**row, "units": units, "units_planned": total_units, "units_in_scene": prog["units_total"],
+    return {**row, "created": prog["created"], "units": units, "units_planned": total_units,
+            "units_in_scene": prog["units_total"],
             "taps": taps, "events": events,
             "logged_runs": len(runs), "interrupted_runs": sum(x["returncode"] != 0 for x in runs),
             "logged_units": logged_units, "logged_cpu_seconds": cpu_s,
@@ -96,6 +143,7 @@ def main(argv=None) -> int:
             row["baseline"] = baseline(part, args.taps)
             row["ratio"] = ratio(row.get("taps_per_cpu_second", math.nan), row["baseline"]["taps_per_cpu_second"])
         doc["parts"][part] = row
+    doc["budget"] = budget(doc["parts"], log)
     print(dump(doc))
     write_json(doc, args.json)
     return 0
