@@ -20,7 +20,7 @@ weighted least-squares slope of <V>(A) (Spearman beside it: with six amplitudes 
 neighbour swap already misses p = 0.01); 4b orders spreads only by non-overlapping intervals.
 
 A run at another bed size maps the paper's amplitudes onto its own by a factor
-(``amplitude_factor``: the reproduction's N = 250 uses A' = 0.80 A, studies/reproduction);
+(``amplitude_factor``: the reproduction's N = 250 uses A' = 0.50 A, studies/reproduction);
 an amplitude the run does not have makes its claims "not run".
 """
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """The verdicts table of studies/reproduction/README.md, from the committed stores and reports.
 
-    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force --common-replicas --replica-burn-in 125 --fig1-amplitude 4.8
+    tapsuite analyze studies/reproduction/n250.h5 -o studies/reproduction/report-n250 --force --common-replicas --replica-burn-in 125 --fig1-amplitude 3.0
     python studies/reproduction/claims.py            # writes claims-n250.md/.json, updates README
 
 Each store's claims are judged by analysis.claims on its report's summary.json and its
-volumes; N = 250 maps the paper's amplitudes by A' = 0.80 A (README, Design), N = 1000 is
+volumes; N = 250 maps the paper's amplitudes by A' = 0.50 A (README, Design; 0.80 A until 2026-12-18), N = 1000 is
 the paper's own. The README's table between its two markers is replaced; nothing else.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ from analysis.io import load_volumes
 from analysis.store import open_results
 
 HERE = Path(__file__).resolve().parent
-RUNS = {"n250": 0.80, "n1000": 1.0}
+RUNS = {"n250": 0.50, "n1000": 1.0}
 BEGIN, END = "<!-- claims:begin -->", "<!-- claims:end -->"
 
 
