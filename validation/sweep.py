@@ -50,7 +50,7 @@ from edmd.ensemble import run_ensemble
 
 from .lammps_adapter import LAMMPS
 
-__all__ = ["SweepPoint", "sweep_points", "run_sweep", "pareto_front", "point_label"]
+__all__ = ["SweepPoint", "sweep_points", "run_sweep", "pareto_front", "point_label", "figure_label"]
 
 
 @dataclass
@@ -297,6 +297,23 @@ def point_label(p: SweepPoint, scene) -> str:
     return f"E {lw} T={s['interval']:g} {rule}"
 
 
+def figure_label(p: SweepPoint) -> str:
+    """A few characters per point for the figure (the table has the whole settings)."""
+    s = p.settings
+    if p.engine == "lammps":
+        return f"L {s['contact_time']:g} /{round(1 / s['timestep_fraction'])}"
+    law = s["restitution"]
+    lw = f"p{law['p']:g}" if law.get("law") == "power" else ("thr" if law.get("law") == "threshold" else str(law.get("law")))
+    rule = s.get("settling", "fixed")
+    if isinstance(rule, dict):
+        rule = f"w{rule.get('window', '')}/{rule.get('tolerance', '')}".replace(".0/", "/")
+    elif rule == "fixed":
+        rule = f"T{s['interval']:g}"
+    elif rule == "converged":
+        rule = "conv"
+    return f"{lw} {rule}"
+
+
 def _write(points, scene, out: Path, timings: dict) -> None:
     import matplotlib  # optional heavy import: only the figure needs it
     matplotlib.use("Agg", force=False)
@@ -338,7 +355,7 @@ def _write(points, scene, out: Path, timings: dict) -> None:
     ax.scatter([p.seconds_per_tap for p in front], [p.deviation for p in front], s=120,
                facecolors="none", edgecolors="k", zorder=5)
     for p in ok:
-        ax.annotate(point_label(p, scene), (p.seconds_per_tap, p.deviation), fontsize=5.5,
+        ax.annotate(figure_label(p), (p.seconds_per_tap, p.deviation), fontsize=6,
                     xytext=(3, 2), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("symlog", linthresh=0.01, linscale=0.5)
@@ -346,7 +363,9 @@ def _write(points, scene, out: Path, timings: dict) -> None:
     ax.set_xlabel("cost: CPU seconds per tap per replica (one core)")
     ax.set_ylabel(r"deviation max$_A$ |d(A)| of the packing fraction $\phi$ (dimensionless)")
     ax.set_title(f"N = {scene.system.n_particles}, {scene.ensemble.replicas} replicas x "
-                 f"{scene.tapping.taps} taps, A = {list(scene.tapping.amplitudes)}", fontsize=9)
+                 f"{scene.tapping.taps} taps, A = {list(scene.tapping.amplitudes)}\n"
+                 "labels: law (p2, p3, thr) and rule (conv, sleep, T = fixed interval, w = window/tolerance); "
+                 "L = LAMMPS t_c /dt", fontsize=8)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(out / "sweep.png", dpi=120)
@@ -357,8 +376,8 @@ def _write(points, scene, out: Path, timings: dict) -> None:
              f"N = {scene.system.n_particles}, {scene.ensemble.replicas} replicas, "
              f"{scene.tapping.taps} taps, A = {list(scene.tapping.amplitudes)}. "
              f"Deviation: {doc['deviation']}; cost: {doc['cost']}. Unsettled: the measurements "
-             "that reached the cap before the point's rule saw the packing settle, the prepared beds "
-             "included (blank where the "
+             "that reached the cap before the point's rule saw the packing settle (EDMD counts the prepared "
+             "beds too, which its rule settles; LAMMPS its taps only; blank where the "
              "rule checks nothing: fixed).", "",
              "| point | settings | CPU s/tap | " + " | ".join(f"<phi>({a})" for a in amps)
              + " | " + " | ".join(f"d({a})" for a in amps) + " | unsettled | deviation | Pareto | note |",
