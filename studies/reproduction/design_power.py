@@ -11,8 +11,8 @@ taps (tau_int ~ 1 tap, as measured at N = 250: README, "Status") the script esti
   4c could read "holds", and the median bound;
 * the 80 %-power detectable spread (the test's own ``detectable_fraction``, median);
 * for replicas whose asymptotic means spread by 0.04 and 0.1 sd: the chance that the test
-  rejects equal averages at 1 % (claim 4a's "nonergodic" evidence at the paper's gap size
-  and at 2.5x it).
+  rejects equal averages at 1 % (claim 4a's "nonergodic" evidence) at the bar itself and at a
+  spread the paper's own test would see 28 % of the time (analysis.claims).
 
 Nothing of the study's data is read: the designs are compared on cost (replicas x taps) and
 power only, before any verdict of the run they size. Seeded: the same table every run.
