@@ -168,15 +168,6 @@ def _measure(path, tail_frac: float = 0.5) -> dict:
     return {"phi": phi, "phi_se": se, "phi_replicas": reps, "unsettled": unsettled, "tap_share": share}
 
 
-def paired_difference(values, reference) -> tuple[float, float]:
-    """Mean and standard error of ``values[r] - reference[r]`` over replicas (nan when fewer
-    than two pairs)."""
-    d = np.asarray(values, float) - np.asarray(reference, float)
-    if d.size < 2:
-        return (float(d.mean()) if d.size else math.nan), math.nan
-    return float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size))
-
-
 def pareto_front(points: list[SweepPoint]) -> None:
     """Mark ``pareto`` on every finite point no other point beats in both cost and deviation."""
     ok = [p for p in points if p.error is None and math.isfinite(p.seconds_per_tap)
@@ -265,7 +256,8 @@ def run_sweep(scene, outdir, *, contact_times=(1e-2, 3e-3, 1e-3), fractions=(1 /
             if not reps:
                 continue
             for k in ref_reps:
-                p.difference[k], p.difference_se[k] = paired_difference(reps[k], ref_reps[k])
+                # the paired difference: the mean and error of the replicas' own differences
+                p.difference[k], p.difference_se[k], _ = mean_se(np.subtract(reps[k], ref_reps[k]))
             worst = max(ref_reps, key=lambda k: abs(p.difference[k]))
             p.deviation, p.deviation_se = abs(p.difference[worst]), p.difference_se[worst]
     pareto_front(points)
