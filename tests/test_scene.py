@@ -143,6 +143,7 @@ def test_load_names_the_file(tmp_path):
         ("taps = 3", "taps = 3\nsettle_kinetic_energy = 0", r"\[tapping\] settle_kinetic_energy: no longer a key"),
         ("[tapping]", "[settling]\nrule = \"wait\"\n[tapping]", r"\[settling\] rule = \"wait\": must be one of \"converged\", \"sleep\", \"fixed\""),
         ("[tapping]", "[settling]\ntolerance = -0.1\nwindow = 1.0\n[tapping]", r"\[settling\] tolerance = -0.1: must be > 0"),
+        ("[tapping]", "[settling]\ntolerance = 0\nwindow = 1.0\n[tapping]", r"\[settling\] tolerance = 0: must be > 0"),
         ("[tapping]", "[settling]\nwindow = 40.0\n[tapping]", r"\[settling\] window = 40 is longer than \[tapping\] interval = 25"),
         ("[tapping]", "[preparation]\nsettle_time = 10.0\n[settling]\nwindow = 20.0\n[tapping]",
          r"\[settling\] window = 20 is longer than \[preparation\] settle_time = 10"),

@@ -286,9 +286,18 @@ seed = 1
     summary = run_ensemble(scene, tmp_path / "n.h5", quiet=True, log=lambda m: None)
     assert summary.unsettled == summary.measured == 3 * 9
     assert np.all(open_results(tmp_path / "n.h5").extra(2.0, "settled") == 0)
+    # the command line says it even when asked to be quiet, and its store is the same run
+    (tmp_path / "never.toml").write_text(text, encoding="utf-8")
+    assert main(["run", "edmd", str(tmp_path / "never.toml"), "-o", str(tmp_path / "cli.h5"), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "WARNING: 27 of 27 measurements in this run reached the interval cap ([tapping] interval = 4)" in err
     assert main(["analyze", str(tmp_path / "n.h5"), "-o", str(tmp_path / "rep")]) == 0
     err = capsys.readouterr().err
     assert "WARNING: A=2: 27 of 27 measurements reached the interval cap" in err
+    # a comparison of either store warns for it, by its label
+    assert main(["compare", str(tmp_path / "n.h5"), str(tmp_path / "cli.h5"), "-o", str(tmp_path / "cmp"), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("27 of 27 measurements") == 2, err
     html = (tmp_path / "rep" / "report.html").read_text(encoding="utf-8")
     md = (tmp_path / "rep" / "report.md").read_text(encoding="utf-8")
     assert 'class="alert warnings" role="alert"' in html and "A=2: 27 of 27 measurements" in html
