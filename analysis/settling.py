@@ -119,6 +119,119 @@ def compare_paired(rule: np.ndarray, reference: np.ndarray) -> PairedComparison:
                             ks_shape_pvalue=float(shape.pvalue))
 
 
+#: Bootstrap resamples (over beds) for the bound on the creep beyond the reference, and its seed.
+CREEP_RESAMPLES = 4000
+CREEP_SEED = 20261218
+#: The one-sided bound quoted on the remaining creep.
+CREEP_LEVEL = 0.975
+
+
+@dataclass
+class CreepBeyond:
+    """How far the longest plain wait may still lie from the end of the creep.
+
+    With the rule's value at its stop t, and plain waits of ``short`` t and ``long`` t on the
+    same beds, the paired drifts d1 = rule - short and d2 = short - long say whether the creep
+    slows: a logarithmic creep, which never ends, drifts at one rate per e-fold of time, so
+    (d2 / ln(long/short)) / (d1 / ln short) ~ 1; a settling one falls well below it. The
+    remaining drift of the long wait is extrapolated by V(t) = V_inf + C t^-alpha through the
+    three means (the slowest decay of the usual forms that still converges: an exponential
+    would leave less), with a bootstrap bound over beds.
+    """
+    n: int
+    factors: tuple[float, float]     # (short, long), in units of the rule's stop time
+    drift_first: float               # mean of rule - short wait
+    drift_first_error: float
+    drift_second: float              # mean of short - long wait
+    drift_second_error: float
+    log_rate_ratio: float            # drift per e-fold of time, second interval / first (~1: logarithmic creep)
+    exponent: float                  # alpha of the power law through the three means (nan if none)
+    remaining: float                 # long wait - V_inf under that law (same units as the volumes)
+    remaining_bound: float           # |remaining| at CREEP_LEVEL over the bootstrap (inf: no decay in too many)
+    relative_remaining_bound: float  # remaining_bound / mean of the long wait
+    verdict: str                     # "slowing", "no creep resolved", "not monotone", "not shown to slow"
+    reason: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _power_law_remaining(d1, d2, short: float, long: float) -> tuple[np.ndarray, np.ndarray]:
+    """alpha and V(long) - V_inf of V = V_inf + C t^-alpha through the drifts d1, d2 (arrays).
+
+    d2 / d1 = (short^-a - long^-a) / (1 - short^-a) falls monotonically from
+    ln(long/short) / ln(short) (a -> 0) to 0 (a -> inf); a ratio at or above the first has no
+    converging power law (inf), one at or below 0 means the creep has stopped (0).
+    """
+    d1 = np.asarray(d1, dtype=float)
+    d2 = np.asarray(d2, dtype=float)
+    a_grid = np.geomspace(1e-4, 60.0, 4000)
+    g = (short ** -a_grid - long ** -a_grid) / (1.0 - short ** -a_grid)     # decreasing in a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(d1 != 0.0, d2 / d1, np.nan)
+    alpha = np.interp(ratio, g[::-1], a_grid[::-1])
+    rem = d2 * long ** -alpha / (short ** -alpha - long ** -alpha)
+    rem = np.where(ratio >= g[0], np.inf, np.where(ratio <= 0.0, 0.0, rem))
+    alpha = np.where((ratio >= g[0]) | (ratio <= 0.0) | ~np.isfinite(ratio), np.nan, alpha)
+    return alpha, np.where(np.isfinite(ratio), rem, np.nan)
+
+
+def creep_beyond(rule: np.ndarray, short: np.ndarray, long: np.ndarray, factors: tuple[float, float]) -> CreepBeyond:
+    """Is the longest plain wait a reference? The creep's slowing and what is left of it.
+
+    ``rule``, ``short``, ``long``: one measure per bed at the rule's stop and after the two
+    plain waits (``factors`` x the rule's time). Verdict: *no creep resolved* when neither
+    drift is beyond two standard errors (the bound is then the long wait's own resolution,
+    |d2| + 2 s.e.); *not monotone* when the second drift is resolved against the first's sign
+    (no bound: the law does not apply); *slowing* when the bootstrap bound on the remaining
+    creep is finite; otherwise *not shown to slow* (a creep per e-fold of time that may not
+    fall: no finite wait is then shown to be a reference).
+    """
+    rule, short, long = (np.asarray(x, dtype=float) for x in (rule, short, long))
+    n = rule.size
+    if not (rule.shape == short.shape == long.shape) or rule.ndim != 1 or n < 3:
+        raise ValueError(f"rule, short and long must be 1-d arrays of one length >= 3, got "
+                         f"{rule.shape}, {short.shape}, {long.shape}")
+    fs, fl = (float(f) for f in factors)
+    if not 1.0 < fs < fl:
+        raise ValueError(f"factors must satisfy 1 < short < long, got {factors!r}")
+    e1, e2 = rule - short, short - long
+    d1, d2 = float(e1.mean()), float(e2.mean())
+    s1, s2 = float(e1.std(ddof=1) / math.sqrt(n)), float(e2.std(ddof=1) / math.sqrt(n))
+    per_efold = (d2 / math.log(fl / fs)) / (d1 / math.log(fs)) if d1 else math.nan
+    alpha, rem = (float(x[0]) for x in _power_law_remaining(np.array([d1]), np.array([d2]), fs, fl))
+    rng = np.random.default_rng(CREEP_SEED)
+    pick = rng.integers(0, n, size=(CREEP_RESAMPLES, n))
+    _, rems = _power_law_remaining(e1[pick].mean(axis=1), e2[pick].mean(axis=1), fs, fl)
+    rems = np.abs(np.where(np.isnan(rems), np.inf, rems))
+    bound = float(np.sort(rems)[math.ceil(CREEP_LEVEL * rems.size) - 1])  # an order statistic: inf-safe
+    mean_long = float(long.mean())
+    if abs(d1) <= 2.0 * s1 and abs(d2) <= 2.0 * s2:
+        bound = abs(d2) + 2.0 * s2
+        verdict = "no creep resolved"
+        reason = (f"rule - {fs:g}x {d1:+.3g} ± {s1:.2g}, {fs:g}x - {fl:g}x {d2:+.3g} ± {s2:.2g}: neither "
+                  f"beyond 2 s.e.; the {fl:g}x wait is bounded by its own resolution, {bound:.2g}")
+    elif abs(d2) > 2.0 * s2 and d1 * d2 < 0.0:
+        bound = math.nan
+        verdict = "not monotone"
+        reason = (f"the {fl:g}x wait moved back by {d2:+.3g} ± {s2:.2g} against rule - {fs:g}x {d1:+.3g} ± {s1:.2g}: "
+                  "not a creep that a decaying law extrapolates (a measurement whose own bias changes as the "
+                  f"bed cools would do this); its size is |{fs:g}x - {fl:g}x|")
+    elif math.isfinite(bound):
+        verdict = "slowing"
+        reason = (f"drift per e-fold of time {per_efold:.2f}x from the first interval to the second; "
+                  f"t^-{alpha:.2g} through the three means leaves {rem:+.2g} beyond the {fl:g}x wait "
+                  f"(|.| <= {bound:.2g} at {100 * CREEP_LEVEL:g} %, {n} beds bootstrapped)")
+    else:
+        verdict = "not shown to slow"
+        reason = (f"rule - {fs:g}x {d1:+.3g} ± {s1:.2g}, {fs:g}x - {fl:g}x {d2:+.3g} ± {s2:.2g}: the creep "
+                  f"is not shown to converge (bound {bound:.2g}); a longer wait would tell")
+    return CreepBeyond(n=n, factors=(fs, fl), drift_first=d1, drift_first_error=s1, drift_second=d2,
+                       drift_second_error=s2, log_rate_ratio=per_efold, exponent=alpha, remaining=rem,
+                       remaining_bound=bound, relative_remaining_bound=bound / mean_long if mean_long else math.nan,
+                       verdict=verdict, reason=reason)
+
+
 def plot_settling(path, curves: dict, marks: dict, *, title: str, rule: str) -> None:
     """V and bulk volume relative to the longest plain wait, and kinetic energy, against time.
 

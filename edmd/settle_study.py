@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from analysis.convergence import mean_se
-from analysis.settling import compare_paired, plot_settling
+from analysis.settling import compare_paired, creep_beyond, plot_settling
 from edmd import schema as _schema
 from edmd.ensemble import prepare_scene_bed
 from edmd.executors import SerialExecutor
@@ -243,6 +243,14 @@ def summarise(out: str | os.PathLike, scene: Scene) -> dict:
                 entry["comparisons"][fk] = {
                     m: compare_paired(np.array([r[m] for r in rs]), np.array([r["reference"][fk][m] for r in rs])).to_dict()
                     for m in MEASURES}
+        fs, fl = min(meta["factors"]), max(meta["factors"])
+        # is the longest wait a reference: does the creep slow, and what is left of it (on one
+        # trajectory only: an independent realisation's drift would be realisation noise)
+        if meta.get("design") == "continued" and len(rs) >= 3 and fs < fl:
+            entry["creep_beyond"] = {
+                m: creep_beyond(np.array([r[m] for r in rs]), np.array([r["reference"][f"{fs:g}x"][m] for r in rs]),
+                                np.array([r["reference"][f"{fl:g}x"][m] for r in rs]), (fs, fl)).to_dict()
+                for m in MEASURES}
         entry["fixed_interval_bias"] = {}
         for t_old in OLD_INTERVALS:  # plain(t_old) / plain(longest) - 1, in %, per bed
             at = [(next((x for x in r["plain"] if x["t"] == t_old), None), r["plain"][-1]) for r in rs]
@@ -277,6 +285,13 @@ def _mean_sd(x) -> dict:
     x = np.asarray(x, dtype=float)
     return {"mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else math.nan,
             "max": float(x.max())}
+
+
+def _bound_cell(c: dict) -> str:
+    b = c["remaining_bound"]
+    if math.isnan(b):
+        return "n/a (no decaying law)"
+    return "inf" if math.isinf(b) else f"{b:.2g} ({100 * c['relative_remaining_bound']:.3f} %)"
 
 
 def render_markdown(result: dict) -> str:
@@ -329,6 +344,24 @@ def render_markdown(result: dict) -> str:
                              f"{c['difference']:+.3g} ± {c['difference_error']:.2g} | "
                              f"{100 * c['relative_difference']:+.2f} % | {c['mean_verdict']} | "
                              f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}) | **{c['verdict']}** |")
+    creep = [(a, e["creep_beyond"]) for a, e in result["amplitudes"].items() if "creep_beyond" in e]
+    if creep:
+        short = f"{creep[0][1]['volumes']['factors'][0]:g}x"
+        lines += ["", f"Is the {ref} wait a reference? The paired drifts rule - {short} and {short} - {ref} on the "
+                  "same beds, their rate per e-fold of time (second interval / first: ~1 for a logarithmic creep, "
+                  "which never ends), and what a power law V_inf + C t^-alpha through the three means leaves "
+                  f"beyond the {ref} wait, with its 97.5 % bootstrap bound over beds (analysis.settling.creep_beyond):",
+                  "", f"| A | measure | rule - {short} | {short} - {ref} | rate ratio | alpha | left beyond {ref} | "
+                  "bound (relative) | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+        for a, cb in creep:
+            for k, m in enumerate(MEASURES):
+                c = cb[m]
+                lines.append(f"| {a if k == 0 else ''} | {'V' if m == 'volumes' else 'bulk V'} | "
+                             f"{c['drift_first']:+.3g} ± {c['drift_first_error']:.2g} | "
+                             f"{c['drift_second']:+.3g} ± {c['drift_second_error']:.2g} | "
+                             f"{c['log_rate_ratio']:.2f} | {'' if math.isnan(c['exponent']) else format(c['exponent'], '.2g')} | "
+                             f"{'' if math.isnan(c['exponent']) else format(c['remaining'], '+.2g')} | "
+                             f"{_bound_cell(c)} | {c['verdict']} |")
     lines += ["", "What the old fixed intervals measured: the plain wait at t = 15 and 20 after the tap, "
               f"relative to the plain wait of {ref} the rule's time on the same bed (mean ± s.e. over beds, "
               "%; a lower bound where the bed was still compacting at the reference):", "",

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from analysis.settling import compare_paired
+from analysis.settling import compare_paired, creep_beyond
 
 
 def pair(rng, n, shift, noise, base=1000.0, spread=10.0):
@@ -78,3 +78,58 @@ def test_with_too_few_beds_for_ks_the_verdict_is_cannot_tell_even_with_the_mean_
     c = compare_paired(rule, ref)
     assert c.mean_verdict == "within tolerance" and c.ks_critical > 1.0
     assert c.verdict == "cannot tell" and "no power" in c.reason
+
+
+def _creep(law, n=64, noise=0.002, seed=1):
+    """Rule, 2x and 5x values of n beds whose volume follows law(t), each bed stopped at its own time."""
+    rng = np.random.default_rng(seed)
+    t_rule = rng.uniform(40.0, 80.0, n)
+    return [law(f * t_rule) + rng.normal(0.0, noise, n) for f in (1.0, 2.0, 5.0)], t_rule
+
+
+def test_a_power_law_creep_is_extrapolated_to_its_end():
+    # V = 100 + 5e3 t^-2: alpha = 2 and what is left beyond the 5x wait, 5e3 (5 t)^-2 per bed,
+    # are recovered; the noise (0.002 per bed, 64 beds) sets the tolerance
+    (rule, short, long), t_rule = _creep(lambda t: 100.0 + 5e3 * t ** -2.0)
+    c = creep_beyond(rule, short, long, (2.0, 5.0))
+    left = float(np.mean(5e3 * (5.0 * t_rule) ** -2.0))
+    assert c.verdict == "slowing"
+    assert c.exponent == pytest.approx(2.0, abs=0.05)
+    assert c.remaining == pytest.approx(left, rel=0.05)
+    assert left <= c.remaining_bound < 1.5 * left
+    assert c.log_rate_ratio == pytest.approx((0.25 - 0.04) / np.log(2.5) / (0.75 / np.log(2.0)), rel=0.05)
+
+
+def test_a_logarithmic_creep_is_not_shown_to_slow():
+    # V = 100 - 0.5 ln t drifts by the same amount per e-fold of time for ever: no finite wait is
+    # a reference, and the bound says so
+    (rule, short, long), _ = _creep(lambda t: 100.0 - 0.5 * np.log(t))
+    c = creep_beyond(rule, short, long, (2.0, 5.0))
+    assert c.log_rate_ratio == pytest.approx(1.0, abs=0.02)
+    assert c.verdict == "not shown to slow" and c.remaining_bound == np.inf
+
+
+def test_no_creep_is_bounded_by_the_waits_own_resolution():
+    (rule, short, long), _ = _creep(lambda t: 100.0 + 0.0 * t)
+    c = creep_beyond(rule, short, long, (2.0, 5.0))
+    assert c.verdict == "no creep resolved"
+    assert c.remaining_bound == pytest.approx(abs(c.drift_second) + 2.0 * c.drift_second_error)
+    assert c.remaining_bound < 0.002
+
+
+def test_creep_bad_input_is_named():
+    x = np.ones(4)
+    with pytest.raises(ValueError, match="one length >= 3"):
+        creep_beyond(x, x, np.ones(3), (2.0, 5.0))
+    with pytest.raises(ValueError, match="1 < short < long"):
+        creep_beyond(x, x, x, (5.0, 2.0))
+
+
+def test_a_long_wait_that_moves_back_is_not_extrapolated():
+    # the rule 0.005 above the 2x wait, the 5x wait 0.02 above it again: no decaying creep does that
+    rng = np.random.default_rng(3)
+    short = 100.0 + rng.normal(0.0, 0.5, 32)
+    rule = short + 0.005 + rng.normal(0.0, 0.001, 32)
+    c = creep_beyond(rule, short, short + 0.02 + rng.normal(0.0, 0.001, 32), (2.0, 5.0))
+    assert c.verdict == "not monotone" and np.isnan(c.remaining_bound)
+    assert c.drift_second == pytest.approx(-0.02, abs=0.001)
