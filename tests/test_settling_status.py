@@ -37,3 +37,25 @@ def test_one_failing_measure_fails_the_amplitude_whatever_the_size():
 def test_the_committed_status_is_the_studies_status_now():
     committed = (ROOT / "studies" / "settling" / "status.md").read_text()
     assert committed == status_mod.render(), "a study changed: python studies/settling/status.py"
+
+
+def test_the_cost_is_the_mean_over_amplitudes_of_the_records_events(tmp_path, monkeypatch):
+    # two amplitudes, one twice as dear and with three times the beds: the scene runs every
+    # amplitude alike, so its cost per tap is the mean of the two means (3e6), not the beds' (3.5e6)
+    import json
+
+    def rec(a, ev):
+        plain = [{"t": 20.0, "events": 1e6}]
+        return {"amplitude": a, "bed": 0, "design": "continued", "rule_events": ev, "rule_time": 50.0,
+                "plain": plain, "reference": {"5x": {"events": 4e8, "cpu": 200.0}}}
+    folder = tmp_path / "paper"
+    folder.mkdir()
+    recs = [rec(4.5, 2e6), rec(4.5, 2e6)] + [rec(8.0, 4e6)] * 6
+    (folder / "records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    (folder / "study.json").write_text(json.dumps({"design": "continued"}))
+    monkeypatch.setattr(status_mod, "HERE", tmp_path)
+    text = "\n".join(status_mod.cost_lines())
+    assert "**3e6 ± 0e0 events per settled tap**, the mean over 2 amplitudes" in text
+    assert "**3.0x** the events" in text
+    # 4e8 events in 200 s: 2e6 per s, so 1.5 s per tap and 3e6 x 1.25e8 taps / 2e6 / 3600 core-hours
+    assert "| 2e6 | the study's latest 8 records' 5x waits (shared host, loaded) | 1.5 | 5.21e4 |" in text

@@ -11,8 +11,11 @@ after a study grows (its ``tapsuite settle`` command rewrites the study's ``sett
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from edmd.scene import Scene
 from edmd.settle_study import physics
@@ -80,6 +83,85 @@ def scene_rows(name: str, scene: Scene, folder: Path) -> list[str]:
     return rows
 
 
+#: the study whose records give the N = 1000 cost, and the scene it projects
+COST_STUDY, COST_SCENE = "paper", "paper"
+#: the old unsettled tap the cost goal was set against: plain dynamics for this long after the tap
+OLD_INTERVAL = 20.0
+#: the latest records whose events per CPU second give this host's (loaded) rate
+LATEST = 10
+
+
+#: the goal of the settled-state work: a settled N = 1000 tap for no more than the old unsettled
+#: tap's CPU time on the host of its day (0.58 s), and the paper scene's projection for no more
+#: than the 2.0e4 core-hours projected then for those old taps
+GOAL_CORE_HOURS = 2.0e4
+
+
+def _sci(x: float) -> str:
+    """3.1e6, not 3.1e+06."""
+    m, e = f"{x:.2e}".split("e")
+    return f"{float(m):.3g}e{int(e)}"
+
+
+def _records(folder: Path) -> list[dict]:
+    recs = [json.loads(line) for line in (folder / "records.jsonl").read_text().splitlines() if line.strip()]
+    design = json.loads((folder / "study.json").read_text()).get("design", "independent")
+    return [r for r in recs if r.get("design", "independent") == design]
+
+
+def cost_lines() -> list[str]:
+    """The cost of a settled N = 1000 tap from the study's records, and the paper scene's projection."""
+    scene = Scene.load(ROOT / "scenes" / f"{COST_SCENE}.toml")
+    recs = _records(HERE / COST_STUDY)
+    by_a: dict[float, list[dict]] = {}
+    for r in recs:
+        by_a.setdefault(float(r["amplitude"]), []).append(r)
+    amps = [a for a in scene.tapping.amplitudes if a in by_a and len(by_a[a]) >= 2]
+    missing = [a for a in scene.tapping.amplitudes if a not in amps]
+    means = [float(np.mean([r["rule_events"] for r in by_a[a]])) for a in amps]
+    ses = [float(np.std([r["rule_events"] for r in by_a[a]], ddof=1) / math.sqrt(len(by_a[a]))) for a in amps]
+    # the scene runs every amplitude alike, so its cost per tap is the mean over amplitudes
+    per_tap, per_tap_se = float(np.mean(means)), math.sqrt(sum(x * x for x in ses)) / len(ses)
+    old = float(np.mean([next(x["events"] for x in r["plain"] if x["t"] == OLD_INTERVAL) for r in recs]))
+    kernel = json.loads((ROOT / "benchmarks" / "results" / "kernel.json").read_text())
+    bench = next(b for b in kernel["beds"] if b["scene"] == f"{COST_SCENE}.toml")
+    rates = [(_sci(bench["events_per_tap"] / bench["paired_cpu_s_per_tap"]),
+              bench["events_per_tap"] / bench["paired_cpu_s_per_tap"],
+              f"`benchmarks/results/kernel.json` ({kernel['machine']['cpu_model']}, {kernel['time'][:10]})")]
+    latest = recs[-LATEST:]
+    rate = sum(r["reference"]["5x"]["events"] for r in latest) / sum(r["reference"]["5x"]["cpu"] for r in latest)
+    rates.append((_sci(rate), rate, f"the study's latest {len(latest)} records' 5x waits (shared host, loaded)"))
+    paired = bench["ratio_paired_vs_scalar_baseline"]
+    taps = len(scene.tapping.amplitudes) * scene.ensemble.replicas * scene.tapping.taps
+    traj = len(scene.trajectory_amplitudes()) * scene.trajectory.taps if scene.trajectory else 0
+    lines = ["", f"## Cost of a settled tap at N = {scene.system.n_particles}", "",
+             f"From `{COST_STUDY}`'s {len(recs)} records (events are the engine's, the same on any host): the "
+             "scene rule's events per settled tap, mean ± s.e. over the beds of each amplitude.", "",
+             "| A | beds | time after the tap (mean, max) | events per settled tap |", "|---|---|---|---|"]
+    for a, m, e in zip(amps, means, ses):
+        t = [r["rule_time"] for r in by_a[a]]
+        lines.append(f"| {a:g} | {len(by_a[a])} | {np.mean(t):.1f}, {max(t):g} | {_sci(m)} ± {_sci(e)} |")
+    lines += ["", f"**{_sci(per_tap)} ± {_sci(per_tap_se)} events per settled tap**, the mean over "
+              f"{len(amps)} amplitudes" + (f" (none yet at {', '.join(f'{a:g}' for a in missing)}: the mean is over "
+                                           "those with records)" if missing else "")
+              + f"; the same records' plain wait to t = {OLD_INTERVAL:g} (the old unsettled tap) has {_sci(old)}: "
+              f"**{per_tap / old:.1f}x** the events. Against the goal (a settled tap for no more than the old "
+              f"tap's CPU time on the old tap's host and kernel; the paired kernel does each event in "
+              f"{paired:.2f}x the scalar one's time, `kernel.json`): **missed by {per_tap / old * paired:.1f}x**. "
+              f"The paper scene's projection on that host would be {per_tap / old * paired:.1f} x the "
+              f"{_sci(GOAL_CORE_HOURS)} core-hours of the goal = {_sci(per_tap / old * paired * GOAL_CORE_HOURS)} "
+              "(an extrapolation: that host's rate with the paired kernel was never measured); on the hosts "
+              "measured:", "",
+              f"`scenes/{COST_SCENE}.toml` in full ({_sci(taps)} settled taps in the ensemble"
+              + (f", {_sci(traj)} in its trajectories" if traj else "") + "; preparations not counted, ~0.4 %):", "",
+              "| host rate (events per CPU s) | from | CPU s per tap | ensemble core-hours | trajectories core-hours |",
+              "|---|---|---|---|---|"]
+    for label, r, src in rates:
+        lines.append(f"| {label} | {src} | {per_tap / r:.2g} | {_sci(per_tap * taps / r / 3600)} | "
+                     f"{_sci(per_tap * traj / r / 3600)} |")
+    return lines
+
+
 def render() -> str:
     """The text of ``status.md`` from the studies as they are now."""
     lines = ["# The settled state, scene by scene", "",
@@ -95,6 +177,7 @@ def render() -> str:
     for name in STUDIES:
         scene = Scene.load(ROOT / "scenes" / f"{name}.toml")
         lines += scene_rows(name, scene, HERE / STUDIES[name])
+    lines += cost_lines()
     return "\n".join(lines) + "\n"
 
 
