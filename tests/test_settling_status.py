@@ -46,7 +46,7 @@ def test_the_cost_is_the_mean_over_amplitudes_of_the_records_events(tmp_path, mo
 
     def rec(a, ev):
         plain = [{"t": 20.0, "events": 1e6}]
-        return {"amplitude": a, "bed": 0, "design": "continued", "rule_events": ev, "rule_time": 50.0,
+        return {"amplitude": a, "bed": 0, "design": "continued", "rule_events": ev, "rule_time": 50.0, "rule_settled": ev < 4e6,
                 "plain": plain, "reference": {"5x": {"events": 4e8, "cpu": 200.0}}}
     folder = tmp_path / "paper"
     folder.mkdir()
@@ -59,3 +59,5 @@ def test_the_cost_is_the_mean_over_amplitudes_of_the_records_events(tmp_path, mo
     assert "**3.0x** the events" in text
     # 4e8 events in 200 s: 2e6 per s, so 1.5 s per tap and 3e6 x 1.25e8 taps / 2e6 / 3600 core-hours
     assert "| 2e6 | the study's latest 8 records' 5x waits (shared host, loaded) | 1.5 | 5.21e4 |" in text
+    # the six dear taps reached the cap: 6 of 8, with its Clopper-Pearson interval
+    assert "unsettled: 6 of 8 records, 75.0 % (95 % interval 35-97 %)" in text

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from edmd.scene import Scene
 from edmd.settle_study import physics
@@ -156,10 +157,16 @@ def cost_lines() -> list[str]:
               + (f", {_sci(traj)} in its trajectories" if traj else "") + "; preparations not counted, ~0.4 %):", "",
               "| host rate (events per CPU s) | from | CPU s per tap | ensemble core-hours | trajectories core-hours |",
               "|---|---|---|---|---|"]
+    k = sum(not r["rule_settled"] for r in recs)
+    ci = stats.binomtest(k, len(recs)).proportion_ci(0.95)  # Clopper-Pearson
+    lines_cap = ["", f"Taps that reach the cap ({scene.tapping.interval:g}) unsettled: {k} of {len(recs)} records, "
+                 f"{100 * k / len(recs):.1f} % (95 % interval {100 * ci.low:.2g}-{100 * ci.high:.2g} %): a full run "
+                 f"would flag about {_sci(k / len(recs) * taps)} of its {_sci(taps)} taps (each is recorded and "
+                 "warned of, never silently measured: docs/settling.md, Definition)."]
     for label, r, src in rates:
         lines.append(f"| {label} | {src} | {per_tap / r:.2g} | {_sci(per_tap * taps / r / 3600)} | "
                      f"{_sci(per_tap * traj / r / 3600)} |")
-    return lines
+    return lines + lines_cap
 
 
 def render() -> str:
