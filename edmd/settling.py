@@ -111,15 +111,14 @@ def rest_measure(sim, window: float) -> tuple[tuple[float, float, float], int]:
     bottoms at once (docs/settling.md, "The rest window")."""
     copy = sim.copy()
     area = copy.area
-    lowest = copy.positions[:, 2].copy()
-    top, at = copy.volume, (copy.bulk_volume, copy.kinetic_energy)
-    events = 0
-    for _ in range(max(1, int(round(window / REST_STEP)))):
-        events += copy.advance(REST_STEP)
-        np.minimum(lowest, copy.positions[:, 2], out=lowest)
-        v = copy.volume
-        if v < top:
-            top, at = v, (copy.bulk_volume, copy.kinetic_energy)
+    at_stop = (copy.volume, copy.bulk_volume, copy.kinetic_energy)
+    # one event loop read every REST_STEP (Simulation.advance_observed): stopping at each sample
+    # would round the copy's state there and rebuild its caches, three times the window's own
+    # events in a settled N = 250 bed (docs/settling.md, "The rest window")
+    events, lowest, samples = copy.advance_observed(REST_STEP, max(1, int(round(window / REST_STEP))))
+    tops = np.concatenate(([at_stop[0]], area * (samples[:, 0] + 0.5)))
+    k = int(np.argmin(tops))  # the first lowest top, the stop itself included
+    at = at_stop[1:] if k == 0 else (area * 2.0 * float(samples[k - 1, 1]), float(samples[k - 1, 2]))
     return (area * (float(lowest.max()) + 0.5), *at), events
 
 

@@ -211,6 +211,23 @@ class Simulation:
         self._cache.clear()
         return self._core.advance(float(dt), self.event_cap, bool(until_asleep))
 
+    def advance_observed(self, dt: float, k: int) -> tuple[int, np.ndarray, np.ndarray]:
+        """Advance by k steps of dt in one event loop, reading the spheres at the end of each step
+        without stopping there; returns (events, lowest, samples): each sphere's lowest height over
+        now and the k samples (its order), and per sample (k x 3) the highest height, the mean
+        height and the kinetic energy. The bed ends where ``advance(dt * k)`` leaves it, bitwise:
+        k separate advances would each synchronise and round the state (another trajectory) and
+        rebuild every cache (in a settled bed, more work than the step's events)."""
+        if not math.isfinite(dt) or not dt > 0:
+            raise ValueError(f"advance_observed needs a finite dt > 0, got {dt!r}")
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"advance_observed needs a whole number of steps k >= 1, got {k!r}")
+        self._check_flight(dt * k)
+        start = np.ascontiguousarray(self.positions[:, 2], dtype=float)
+        self._cache.clear()
+        events, lowest, samples = self._core.advance_observed(float(dt), int(k), self.event_cap, start)
+        return int(events), lowest, samples
+
     def advance_collisions(self, n_pair: int) -> int:
         """Advance until n_pair more pair collisions happened; returns events processed."""
         if n_pair < 0:

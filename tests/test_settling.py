@@ -449,6 +449,37 @@ def test_a_replayed_rule_stops_where_the_live_rule_stops_on_the_same_tapped_bed(
 
 
 # ------------------------------------------------------------------ the rest window
+def test_an_observed_advance_is_the_plain_advance_read_on_the_way():
+    """advance_observed(dt, k) runs advance(dt k)'s event loop, bitwise (the same events, the same
+    end state), and reads the spheres at every step without stopping: its first sample is what a
+    copy stopped after one step reads, bitwise (the same free flight from the same state); later
+    ones differ from k stopped steps only by the rounding each stop adds (chaos, not a bias)."""
+    bed = prepare_bed(60, 0.2, restitution=POWER, settle_time=20.0, seed=8)
+    run_taps(bed, 2.0, taps=1, interval=10.0)          # a bed still moving: every sample differs
+    plain, observed, stopped = bed.copy(), bed.copy(), bed.copy()
+    start = bed.positions[:, 2]
+    events = plain.advance(0.01 * 50)
+    ev, lowest, samples = observed.advance_observed(0.01, 50)
+    assert ev == events > 0 and samples.shape == (50, 3) and lowest.shape == (60,)
+    assert np.ptp(samples[:, 2]) > 0 and np.ptp(samples[:, 1]) > 0   # it moved between the samples
+    for key, x in plain.state().items():
+        assert np.array_equal(x, observed.state()[key]), key
+    stopped.advance(0.01)
+    z = stopped.positions[:, 2]
+    assert samples[0].tolist() == [float(z.max()), stopped._core.mean_z, stopped.kinetic_energy]
+    assert np.all(lowest <= np.minimum(start, z)) and np.all(lowest <= start)
+    zs = [z]
+    for _ in range(49):
+        stopped.advance(0.01)
+        zs.append(stopped.positions[:, 2])
+    assert np.allclose(lowest, np.minimum(start, np.min(zs, axis=0)), atol=1e-6)
+    assert np.allclose(samples[:, 0], [float(x.max()) for x in zs], atol=1e-6)
+    with pytest.raises(ValueError, match="dt > 0"):
+        bed.advance_observed(0.0, 3)
+    with pytest.raises(ValueError, match="k >= 1"):
+        bed.advance_observed(0.01, 0)
+
+
 def test_the_rest_window_finds_a_bouncing_sphere_at_the_bottom_of_its_bounce():
     """One elastic sphere bouncing on the wall, h above contact: V at an instant is
     Lx Ly (z + 1/2); its smallest value over a window longer than the bounce period

@@ -86,6 +86,19 @@ NB_MODULE(_core, m) {
             if (a.shape(0) != e.size()) throw std::invalid_argument("asleep must have one flag per sphere");
             e.set_asleep(a.data());
         }, "asleep"_a)
+        .def("advance_observed",
+             [](Engine& e, double dt, std::size_t k, std::uint64_t cap, In1 start) {
+                 if (start.shape(0) != e.size()) throw std::invalid_argument("start must have one height per sphere");
+                 std::uint64_t events = 0;
+                 auto lowest = owned(e.size(), 0, [&](double* d) { std::memcpy(d, start.data(), e.size() * sizeof(double)); });
+                 double* low = static_cast<double*>(lowest.data());
+                 auto samples = owned(k, 3, [&](double* d) {
+                     nb::gil_scoped_release release;
+                     events = e.advance_observed(dt, k, cap, low, d);
+                 });
+                 return nb::make_tuple(events, lowest, samples);
+             },
+             "dt"_a, "k"_a, "cap"_a, "start"_a)
         .def("advance_collisions", &Engine::advance_collisions, "n_pair"_a, "cap"_a,
              nb::call_guard<nb::gil_scoped_release>())
         .def("tap", &Engine::tap, "amplitude"_a, "layer_height"_a)

@@ -303,6 +303,52 @@ std::uint64_t Engine::advance(double dt, std::uint64_t cap, bool until_asleep) {
     return events;
 }
 
+std::uint64_t Engine::advance_observed(double dt, std::size_t k, std::uint64_t cap, double* lowest, double* samples) {
+    if (n_ == 0) { time_ += dt * static_cast<double>(k); return 0; }
+    rebuild();  // restarts the clocks: the times below are taken after it, as advance() takes its end
+    const double t0 = time_, t_end = time_ + dt * static_cast<double>(k);
+    std::uint64_t events = 0, frozen = 0;
+    bool was_pair;
+    double last = time_;
+    for (std::size_t s = 1; s <= k; ++s) {
+        const double t_s = s == k ? t_end : t0 + dt * static_cast<double>(s);
+        while (step(t_s, was_pair)) {
+            if (++events > cap) collapse(events - 1, t_end, false);
+            frozen = time_ == last ? frozen + 1 : 0;
+            last = time_;
+            if (frozen > 64 * n_ + 1024) collapse(events, t_end, true);
+        }
+        observe(t_s, lowest, samples + 3 * (s - 1));
+    }
+    sync_all(t_end);
+    return events;
+}
+
+// Each sphere's free flight from its own clock to t, as rebase() would move it, without moving it.
+void Engine::observe(double t, double* lowest, double* sample) const {
+    double top = -kInf, sum_z = 0.0, k = 0.0;
+    for (std::size_t e = 0; e < n_; ++e) {
+        const Particle& q = p_[int_[e]];
+        double z = q.z, vz = q.vz;
+        if (!(sleep_.on() && asleep_[int_[e]])) {
+            const double d = t - q.t;
+            if (g_ != 0.0) {
+                z += (q.vz - 0.5 * g_ * d) * d;
+                vz -= g_ * d;
+            } else {
+                z += q.vz * d;
+            }
+        }
+        lowest[e] = std::min(lowest[e], z);
+        top = std::max(top, z);
+        sum_z += z;
+        k += q.vx * q.vx + q.vy * q.vy + vz * vz;
+    }
+    sample[0] = top;
+    sample[1] = sum_z / static_cast<double>(n_);
+    sample[2] = 0.5 * k;
+}
+
 std::uint64_t Engine::advance_collisions(std::uint64_t n_pair, std::uint64_t cap) {
     if (n_ == 0 || n_pair == 0) return 0;
     rebuild();

@@ -86,6 +86,13 @@ public:
     // Advance the system to time() + dt; returns the number of events processed.
     // With until_asleep (and sleeping on), stop as soon as every sphere sleeps.
     std::uint64_t advance(double dt, std::uint64_t cap, bool until_asleep = false);
+    // Advance by k steps of dt as one event loop, observing the spheres at the end of every
+    // step without stopping there (no synchronisation, no rebuild: a stop's rounding would
+    // perturb the trajectory, and its rebuild costs more than the step's events in a settled
+    // bed). lowest (n, the caller's order) is lowered in place to each sphere's z at every
+    // sample; samples (k x 3) gets each sample's highest z, mean z and kinetic energy. The
+    // final state is advance(dt * k)'s, bitwise.
+    std::uint64_t advance_observed(double dt, std::size_t k, std::uint64_t cap, double* lowest, double* samples);
     // Advance until n_pair more pair collisions have happened (bulk equilibration).
     std::uint64_t advance_collisions(std::uint64_t n_pair, std::uint64_t cap);
     // Add `amplitude` to v_z of every sphere with centre z < layer_height.
@@ -190,6 +197,7 @@ private:
     void place_spheres();  // cells of the spheres themselves (no lists)
     void reorder();
     void sync_all(double t);
+    void observe(double t, double* lowest, double* sample) const;  // the spheres at t, read only
     void rebase(int i, double t);
     int cell_index(int kx, int ky, int kz) const { return (kz * ncy_ + ky) * ncx_ + kx; }
     void cell_insert(int i);
