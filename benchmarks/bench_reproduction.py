@@ -87,8 +87,8 @@ def measured(part: str, log: list[dict]) -> dict:
     scene, store, projected, planned = PARTS[part]
     path = ROOT / store
     row = {"scene": scene, "store": store, "projected_core_hours": projected, "replicas_planned": planned}
-    if not path.exists():
-        return {**row, "units": 0}
+    if not path.exists():  # nothing run yet: the plan's projection is what is to go
+        return {**row, "units": 0, "core_hours_to_go": projected, "to_go_from": "projection"}
     r = open_results(path)
     prog = ensemble_progress(r)
     units, taps, events = prog["units"], prog["taps"], prog["events"]
@@ -109,7 +109,10 @@ def measured(part: str, log: list[dict]) -> dict:
             "unlogged_units": units - logged_units,
             "taps_per_cpu_second": rate, "events_per_cpu_second": events / taps * rate if taps else math.nan,
             "core_hours_spent": cpu_s / 3600.0,
-            "core_hours_to_go": (total_units - planned_done) * per_unit / 3600.0,
+            # at the store's own rate; before its first logged unit, the projection's share
+            "core_hours_to_go": ((total_units - planned_done) * per_unit / 3600.0 if math.isfinite(per_unit)
+                                 else projected * (total_units - planned_done) / total_units),
+            "to_go_from": "measured rate" if math.isfinite(per_unit) else "projection",
             "core_hours_at_this_rate": total_units * per_unit / 3600.0}
 
 

@@ -44,8 +44,9 @@ ROOT = HERE.parents[1]
 LOG = HERE / "logs" / "runs.jsonl"
 #: The study's parts: (scene, store, the core-hours projected when the study was sized, the
 #: replicas to run: README.md, docs/performance-ensemble.md), paths relative to the repository root.
-#: Re-sized on 2026-12-18 at this host's measured 0.87 CPU s per settled tap (README, "Design").
-PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 14.5, 40),
+#: Re-sized on 2026-12-18 at this host's measured 0.87 CPU s per settled tap (README, "Design");
+#: N = 250 then x 0.82 for the rest window read in one event loop (README, eleventh session).
+PARTS = {"n250": ("scenes/reproduction.toml", "studies/reproduction/n250.h5", 11.9, 40),
          "n1000": ("scenes/reproduction-1000.toml", "studies/reproduction/n1000.h5", 3.2, 6)}
 POLL = 60.0
 
