@@ -474,6 +474,11 @@ def test_an_observed_advance_is_the_plain_advance_read_on_the_way():
         zs.append(stopped.positions[:, 2])
     assert np.allclose(lowest, np.minimum(start, np.min(zs, axis=0)), atol=1e-6)
     assert np.allclose(samples[:, 0], [float(x.max()) for x in zs], atol=1e-6)
+    # in a periodic box the heights read are wrapped into it, as a stop stores them
+    box = Simulation([[1.0, 1.0, 2.5]], [[0.0, 0.0, 3.0]], (4.0, 4.0, 4.0), gravity=0.0,
+                     restitution=Restitution("constant", e=1.0))
+    _, low, samp = box.advance_observed(0.1, 10)                 # z = 2.5 + 0.3 s: wraps past 4 at s = 5
+    assert np.all((0.0 <= samp[:, 0]) & (samp[:, 0] < 4.0)) and 0.0 <= low[0] <= 0.3 + 1e-9
     with pytest.raises(ValueError, match="dt > 0"):
         bed.advance_observed(0.0, 3)
     with pytest.raises(ValueError, match="k >= 1"):

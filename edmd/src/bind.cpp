@@ -8,6 +8,7 @@
 #include <nanobind/stl/array.h>
 
 #include <cstring>
+#include <memory>
 
 #include "engine.h"
 
@@ -22,8 +23,9 @@ namespace {
 template <class Fill>
 nb::ndarray<nb::numpy, double> owned(std::size_t rows, std::size_t cols, Fill fill) {
     std::size_t size = rows * (cols ? cols : 1);
-    double* data = new double[size ? size : 1];
-    fill(data);
+    std::unique_ptr<double[]> buffer(new double[size ? size : 1]);
+    fill(buffer.get());  // may throw (an advance that collapses): the buffer is freed
+    double* data = buffer.release();
     nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
     if (cols) return nb::ndarray<nb::numpy, double>(data, {rows, cols}, owner);
     return nb::ndarray<nb::numpy, double>(data, {rows}, owner);

@@ -304,7 +304,11 @@ std::uint64_t Engine::advance(double dt, std::uint64_t cap, bool until_asleep) {
 }
 
 std::uint64_t Engine::advance_observed(double dt, std::size_t k, std::uint64_t cap, double* lowest, double* samples) {
-    if (n_ == 0) { time_ += dt * static_cast<double>(k); return 0; }
+    if (n_ == 0) {  // what the observables read of an empty box, at every sample
+        for (std::size_t s = 0; s < k; ++s) samples[3 * s] = -kInf, samples[3 * s + 1] = samples[3 * s + 2] = 0.0;
+        time_ += dt * static_cast<double>(k);
+        return 0;
+    }
     rebuild();  // restarts the clocks: the times below are taken after it, as advance() takes its end
     const double t0 = time_, t_end = time_ + dt * static_cast<double>(k);
     std::uint64_t events = 0, frozen = 0;
@@ -339,6 +343,7 @@ void Engine::observe(double t, double* lowest, double* sample) const {
                 z += q.vz * d;
             }
         }
+        if (!box_.wall) z = wrap(z, box_.lz);  // as sync_all() stores it
         lowest[e] = std::min(lowest[e], z);
         top = std::max(top, z);
         sum_z += z;
