@@ -15,6 +15,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
+from analysis.convergence import mean_se
+
 #: Relative tolerance on the paired mean difference (the acceptance rule of the study).
 RELATIVE_TOLERANCE = 0.003
 #: ... or this fraction of the ensemble's standard deviation, if larger.
@@ -196,8 +198,7 @@ def creep_beyond(rule: np.ndarray, short: np.ndarray, long: np.ndarray, factors:
     if not 1.0 < fs < fl:
         raise ValueError(f"factors must satisfy 1 < short < long, got {factors!r}")
     e1, e2 = rule - short, short - long
-    d1, d2 = float(e1.mean()), float(e2.mean())
-    s1, s2 = float(e1.std(ddof=1) / math.sqrt(n)), float(e2.std(ddof=1) / math.sqrt(n))
+    (d1, s1, _), (d2, s2, _) = mean_se(e1), mean_se(e2)
     per_efold = (d2 / math.log(fl / fs)) / (d1 / math.log(fs)) if d1 else math.nan
     alpha, rem = (float(x[0]) for x in _power_law_remaining(np.array([d1]), np.array([d2]), fs, fl))
     rng = np.random.default_rng(CREEP_SEED)

@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 from _common import ROOT, add_json_argument, header, ratio, timed, write_json
 
 import numpy as np  # noqa: E402
+
+from analysis.convergence import mean_se  # noqa: E402
 
 from edmd.ensemble import prepare_scene_bed  # noqa: E402
 from edmd.protocol import run_taps  # noqa: E402
@@ -55,9 +56,8 @@ def stopped_window(sim, window: float) -> tuple[tuple[float, float, float], int]
 
 
 def _mean_se(x) -> dict:
-    x = np.asarray(x, dtype=float)
-    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan,
-            "median_abs": float(np.median(np.abs(x)))}
+    mean, se, _ = mean_se(x)
+    return {"mean": mean, "se": se, "median_abs": float(np.median(np.abs(x)))}
 
 
 def case(scene_file: str, amplitude: float, beds: int) -> dict:
