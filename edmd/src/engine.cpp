@@ -288,19 +288,22 @@ std::uint64_t Engine::advance(double dt, std::uint64_t cap, bool until_asleep) {
     if (until_asleep && n_awake_ == 0) return 0;
     rebuild();
     double t_end = time_ + dt;
-    std::uint64_t events = 0, frozen = 0;
+    Guard g{0, 0, time_};
     bool was_pair;
-    double last = time_;
     while (step(t_end, was_pair)) {
-        if (++events > cap) collapse(events - 1, t_end, false);
-        // time standing still for this long is a zero-time loop (a sphere resting on the wall)
-        frozen = time_ == last ? frozen + 1 : 0;
-        last = time_;
-        if (frozen > 64 * n_ + 1024) collapse(events, t_end, true);
+        guard(g, cap, t_end);
         if (until_asleep && n_awake_ == 0) { t_end = time_; break; }  // static: nothing more happens
     }
     sync_all(t_end);
-    return events;
+    return g.events;
+}
+
+void Engine::guard(Guard& g, std::uint64_t cap, double t_target) const {
+    if (++g.events > cap) collapse(g.events - 1, t_target, false);
+    // time standing still for this long is a zero-time loop (a sphere resting on the wall)
+    g.frozen = time_ == g.last ? g.frozen + 1 : 0;
+    g.last = time_;
+    if (g.frozen > 64 * n_ + 1024) collapse(g.events, t_target, true);
 }
 
 std::uint64_t Engine::advance_observed(double dt, std::size_t k, std::uint64_t cap, double* lowest, double* samples) {
@@ -311,21 +314,15 @@ std::uint64_t Engine::advance_observed(double dt, std::size_t k, std::uint64_t c
     }
     rebuild();  // restarts the clocks: the times below are taken after it, as advance() takes its end
     const double t0 = time_, t_end = time_ + dt * static_cast<double>(k);
-    std::uint64_t events = 0, frozen = 0;
+    Guard g{0, 0, time_};
     bool was_pair;
-    double last = time_;
     for (std::size_t s = 1; s <= k; ++s) {
         const double t_s = s == k ? t_end : t0 + dt * static_cast<double>(s);
-        while (step(t_s, was_pair)) {
-            if (++events > cap) collapse(events - 1, t_end, false);
-            frozen = time_ == last ? frozen + 1 : 0;
-            last = time_;
-            if (frozen > 64 * n_ + 1024) collapse(events, t_end, true);
-        }
+        while (step(t_s, was_pair)) guard(g, cap, t_end);
         observe(t_s, lowest, samples + 3 * (s - 1));
     }
     sync_all(t_end);
-    return events;
+    return g.events;
 }
 
 // Each sphere's free flight from its own clock to t, as rebase() would move it, without moving it.

@@ -256,6 +256,12 @@ private:
     void build_list(int i, std::vector<Neighbour>& out);
     bool step(double t_end, bool& was_pair);  // false when the next event is beyond t_end
     [[noreturn]] void collapse(std::uint64_t events, double t_target, bool frozen) const;
+    // The checks after each event of an advance: the cap, and time standing still.
+    struct Guard {
+        std::uint64_t events = 0, frozen = 0;
+        double last;
+    };
+    void guard(Guard& g, std::uint64_t cap, double t_target) const;
     void note(std::int32_t i, std::int32_t j);
 
     void calendar_reset();  // all events cleared; keys recorded until calendar_.finish()
