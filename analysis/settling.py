@@ -16,6 +16,7 @@ import numpy as np
 from scipy import stats
 
 from analysis.convergence import mean_se
+from analysis.ks import shift_of_distance
 
 #: Relative tolerance on the paired mean difference (the acceptance rule of the study).
 RELATIVE_TOLERANCE = 0.003
@@ -50,6 +51,7 @@ class PairedComparison:
     verdict: str                   # "passes", "fails", "cannot tell"
     reason: str
     ks_shape_pvalue: float = math.nan  # KS once the paired median offset is removed: the shapes alone
+    ks_shift_seen: float = math.nan    # the normal shift (in sd) whose CDFs differ by ks_critical: ~80 % power
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -97,6 +99,10 @@ def compare_paired(rule: np.ndarray, reference: np.ndarray) -> PairedComparison:
     # (which the mean test bounds) or a difference of shape
     shape = stats.ks_2samp(rule - float(np.median(d)), reference)
     ks_crit = float(math.sqrt(-0.5 * math.log(KS_ALPHA / 2.0)) * math.sqrt(2.0 / n))
+    # KS's power in the units of the tolerance: a normal shift this large (in ensemble sd) is
+    # rejected ~80 % of the time (simulated: 77-87 % at 8-64 beds; the sample D runs above the
+    # true one), much smaller ones seldom; sd / 4 is seen so only at ~540 beds
+    seen = float(shift_of_distance(ks_crit))
     said = f"paired difference {diff:+.3g} ± {err:.2g} (s.e.; t = {t:.2f}) against the tolerance {tol:.3g}"
     if mean_verdict == "beyond tolerance" or ks.pvalue < KS_ALPHA:
         verdict = "fails"
@@ -109,7 +115,8 @@ def compare_paired(rule: np.ndarray, reference: np.ndarray) -> PairedComparison:
         reason = (f"{said}: within it, but KS has no power at n = {n} (critical D {ks_crit:.2f} > 1): "
                   f"it can reject nothing below {math.floor(2.0 * 1.628 ** 2) + 1} beds")
     elif mean_verdict == "within tolerance":
-        verdict, reason = "passes", f"{said}: within it; KS p = {ks.pvalue:.2g} (critical D {ks_crit:.2f} at n = {n})"
+        verdict, reason = "passes", (f"{said}: within it; KS p = {ks.pvalue:.2g} (critical D {ks_crit:.2f} at "
+                                     f"n = {n}: it sees only shifts of ~{seen:.2g} sd or more)")
     else:
         verdict = "cannot tell"
         reason = f"{said}: cannot tell" + (f"; about {beds} beds would tell (80 % power)" if beds else "")
@@ -118,7 +125,7 @@ def compare_paired(rule: np.ndarray, reference: np.ndarray) -> PairedComparison:
                             ensemble_sd=sd, tolerance=tol, tolerance_kind=kind, t_quantile=t, detectable=detectable,
                             beds_to_tell=beds, mean_verdict=mean_verdict, ks_statistic=float(ks.statistic),
                             ks_pvalue=float(ks.pvalue), ks_critical=ks_crit, verdict=verdict, reason=reason,
-                            ks_shape_pvalue=float(shape.pvalue))
+                            ks_shape_pvalue=float(shape.pvalue), ks_shift_seen=seen)
 
 
 #: Bootstrap resamples (over beds) for the bound on the creep beyond the reference, and its seed.

@@ -294,6 +294,11 @@ def _bound_cell(c: dict) -> str:
     return "inf" if math.isinf(b) else f"{b:.2g} ({100 * c['relative_remaining_bound']:.3f} %)"
 
 
+def _ks_cell(c: dict) -> str:
+    seen = c.get("ks_shift_seen", math.nan)
+    return f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}; " + ("none" if math.isinf(seen) else f"{seen:.2g} sd") + ")"
+
+
 def render_markdown(result: dict) -> str:
     params = result["settling"]["params"]
     rule = (f"{result['rule']} ({', '.join(f'{k} {v:g}' for k, v in params.items())}), cap {result['interval']:g}"
@@ -307,12 +312,13 @@ def render_markdown(result: dict) -> str:
              "the mean, sd/4) at Student t 97.5 % (an equivalence test), and KS at 1 % not rejecting; "
              "'beds to tell': beds that would decide an undecided mean at 80 % power. KS has no tolerance: "
              "at 8-10 beds it needs a distance D above the critical one to reject anything, and on a nearly "
-             "degenerate distribution it rejects shifts far below the tolerance. 'KS p, offset removed': KS "
-             "once the paired median difference is taken off the rule's values, a diagnostic beside the "
+             "degenerate distribution it rejects shifts far below the tolerance. 'shift it sees': the normal "
+             "shift, in ensemble sd, at which the two CDFs differ by the critical D (KS rejects it ~80 % of "
+             "the time; the tolerance sd / 4 would need ~540 beds). 'KS p, offset removed': KS once the paired median difference is taken off the rule's values, a diagnostic beside the "
              "verdict (not part of it): whether KS sees a common offset, which the mean test bounds, or "
              "a difference of shape.",
              "", f"| A | beds | settle time (max) | unsettled | CPU s / tap, rule | CPU s, plain {ref} | measure | "
-             f"rule - plain {ref} (± s.e.) | relative | tolerance (kind) | mean | KS p (critical D) | verdict | "
+             f"rule - plain {ref} (± s.e.) | relative | tolerance (kind) | mean | KS p (critical D; shift it sees) | verdict | "
              "beds to tell | KS p, offset removed |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for a, e in result["amplitudes"].items():
         comp = e["comparisons"].get(ref, {})
@@ -327,12 +333,12 @@ def render_markdown(result: dict) -> str:
             lines.append(f"{head} {'V' if m == 'volumes' else 'bulk V'} | {c['difference']:+.3g} ± "
                          f"{c['difference_error']:.2g} | {100 * c['relative_difference']:+.2f} % | "
                          f"{c['tolerance']:.3g} ({c['tolerance_kind']}) | {c['mean_verdict']} | "
-                         f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}) | **{c['verdict']}** | "
+                         f"{_ks_cell(c)} | **{c['verdict']}** | "
                          f"{c['beds_to_tell'] or ''} | {c.get('ks_shape_pvalue', math.nan):.2g} |")
     shorter = [f"{f:g}x" for f in result["factors"] if f"{f:g}x" != ref]
     for fk in shorter:  # the shorter waits too: how the rule's offset grows towards the reference
         lines += ["", f"The rule against the {fk} wait (the same beds; the reference above is the {ref} wait):", "",
-                  f"| A | measure | rule - plain {fk} (± s.e.) | relative | mean | KS p (critical D) | verdict |",
+                  f"| A | measure | rule - plain {fk} (± s.e.) | relative | mean | KS p (critical D; shift it sees) | verdict |",
                   "|---|---|---|---|---|---|---|"]
         for a, e in result["amplitudes"].items():
             comp = e["comparisons"].get(fk, {})
@@ -343,7 +349,7 @@ def render_markdown(result: dict) -> str:
                 lines.append(f"| {a if k == 0 else ''} | {'V' if m == 'volumes' else 'bulk V'} | "
                              f"{c['difference']:+.3g} ± {c['difference_error']:.2g} | "
                              f"{100 * c['relative_difference']:+.2f} % | {c['mean_verdict']} | "
-                             f"{c['ks_pvalue']:.2g} ({c['ks_critical']:.2f}) | **{c['verdict']}** |")
+                             f"{_ks_cell(c)} | **{c['verdict']}** |")
     creep = [(a, e["creep_beyond"]) for a, e in result["amplitudes"].items() if "creep_beyond" in e]
     if creep:
         short = f"{creep[0][1]['volumes']['factors'][0]:g}x"

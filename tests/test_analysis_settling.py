@@ -80,6 +80,24 @@ def test_with_too_few_beds_for_ks_the_verdict_is_cannot_tell_even_with_the_mean_
     assert c.verdict == "cannot tell" and "no power" in c.reason
 
 
+@pytest.mark.parametrize("n", [8, 24])
+def test_the_shift_ks_is_said_to_see_is_one_scipy_rejects_about_80_percent_of_the_time(n):
+    # the reported power against scipy's own two-sample KS on normal samples (2000 trials, seeded:
+    # the binomial s.e. is 0.009, so 0.70-0.90 is ~10 s.e. wide; simulated 0.82 at 8 and 0.77 at 24)
+    rng = np.random.default_rng(11)
+    ref = rng.normal(size=n)
+    c = compare_paired(ref + 1e-3, ref)
+    seen = c.ks_shift_seen
+    assert f"~{seen:.2g} sd" in c.reason
+    rejected = np.mean([stats.ks_2samp(rng.normal(size=n) + seen, rng.normal(size=n)).pvalue < 0.01
+                        for _ in range(2000)])
+    assert 0.70 < rejected < 0.90
+    # and a quarter of it, the order of the tolerance, is seldom seen
+    rarely = np.mean([stats.ks_2samp(rng.normal(size=n) + seen / 4, rng.normal(size=n)).pvalue < 0.01
+                      for _ in range(500)])
+    assert rarely < 0.1
+
+
 def _creep(law, n=64, noise=0.002, seed=1):
     """Rule, 2x and 5x values of n beds whose volume follows law(t), each bed stopped at its own time."""
     rng = np.random.default_rng(seed)

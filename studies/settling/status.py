@@ -34,7 +34,13 @@ MEASURES = (("volumes", "V"), ("bulk_volumes", "bulk V"))
 
 def _cell(c: dict) -> str:
     return (f"{c['difference']:+.3g} ± {c['difference_error']:.2g} ({100 * c['relative_difference']:+.2f} %; "
-            f"tol. {c['tolerance']:.3g}, {c['tolerance_kind']}), KS p {c['ks_pvalue']:.2g}: **{c['verdict']}**")
+            f"tol. {c['tolerance']:.3g}, {c['tolerance_kind']}), KS p {c['ks_pvalue']:.2g}{_seen(c)}: **{c['verdict']}**")
+
+
+def _seen(c: dict) -> str:
+    """KS's power at these beds: the normal shift it rejects ~80 % of the time."""
+    seen = c.get("ks_shift_seen", math.nan)
+    return "" if math.isnan(seen) or math.isinf(seen) else f" (sees ~{seen:.2g} sd)"
 
 
 def status(c5: dict, beds: int, ks_beds: int, mean_beds: int) -> str:
@@ -177,7 +183,9 @@ def render() -> str:
              f"{KS_BEDS_MAX}; at N = 1000 the paired mean on {MEAN_BEDS_N1000} or more), the study that judges it and",
              "its beds, the taps that reached the cap unsettled, and per measure the rule's value minus the same",
              "bed's 5x plain wait (a³, mean ± s.e. over beds, relative, the tolerance and which kind applied), KS",
-             "at 1 % and the verdict (docs/settling.md, \"The study\"). *holds*: both measures pass at the size",
+             "at 1 % with the normal shift it sees (in ensemble sd, rejected ~80 % of the time: KS at 8 beds",
+             "sees only shifts of ~2.6 sd, so a pass there bounds the distribution little beyond the mean test)",
+             "and the verdict (docs/settling.md, \"The study\"). *holds*: both measures pass at the size",
              "asked for.", "",
              "| scene | N | A | beds asked | study | beds | unsettled | V: rule − 5x wait | bulk V: rule − 5x wait | status |",
              "|---|---|---|---|---|---|---|---|---|---|"]
