@@ -309,34 +309,18 @@ def test_a_run_under_the_fixed_rule_says_no_tap_was_checked(tmp_path, capsys):
     """The fixed rule records every tap settled without looking: the run says so, even with -q,
     and a converged-rule run of the same bed says nothing of the kind."""
     from tapsuite.cli import main
+    from tiny_scene import cli_scene
 
-    text = """
-[system]
-n_particles = 20
-phi_initial = 0.2
-[restitution]
-law = "tc"
-e = 0.5
-t_c = 0.001
-[preparation]
-equilibration_collisions_per_particle = 10
-settle_time = 4.0
-[settling]
-%s
-[tapping]
-amplitudes = [2.0]
-interval = 10.0
-taps = 1
-[ensemble]
-replicas = 1
-seed = 1
-"""
-    for rule, table in (("fixed", 'rule = "fixed"'), ("converged", 'rule = "converged"\ncheck_every = 1.0\nwindow = 2.0')):
-        (tmp_path / f"{rule}.toml").write_text(text % table, encoding="utf-8")
-        assert main(["run", "edmd", str(tmp_path / f"{rule}.toml"), "-o", str(tmp_path / f"{rule}.h5"), "-q"]) == 0
+    fixed = cli_scene("fixed")  # the runner tests' tiny scene, on the fixed rule (interval 5)
+    converged = fixed.replace('rule = "fixed"', 'rule = "converged"\ncheck_every = 1.0\nwindow = 2.0')
+    said = '[settling] rule = "fixed": every tap was measured at the end of 5 time units without checking'
+    for name, text in (("fixed", fixed), ("converged", converged)):
+        (tmp_path / f"{name}.toml").write_text(text, encoding="utf-8")
+        args = ["run", "edmd", str(tmp_path / f"{name}.toml"), "-o", str(tmp_path / f"{name}.h5"), "-q",
+                "--replicas", "1", "--amplitudes", "2"]
+        assert main(args) == 0
         err = capsys.readouterr().err
-        said = '[settling] rule = "fixed": every tap was measured at the end of 10 time units without checking'
-        assert (said in err) == (rule == "fixed"), err
+        assert (said in err) == (name == "fixed"), err
 
 
 #: A small converged-rule scene for the settling-study tests (20 spheres, 3 beds).
