@@ -385,6 +385,7 @@ def _cmd_run(args, argv) -> int:
     if engine.check is not None:
         engine.check(scene)  # the engine's own scene table: errors name file and key
     _announce_estimate(scene, args, log, layout="ensemble", engine=engine.name)
+    _note_unchecked(scene, engine.name, log)
     if args.partitions is not None:
         from validation.lammps_partition import PartitionExecutor
 
@@ -402,18 +403,22 @@ def _cmd_run(args, argv) -> int:
     _final(f"tapsuite: wrote {summary.output}: {summary.units_run} {engine.name} units{reused} in "
            f"{summary.wall_seconds:.1f} s ({summary.taps_per_second:.3g} taps/s, "
            f"{summary.events_per_second:.3g} {summary.counts}/s{overlap})")
-    _warn_unsettled(summary, scene, engine.name)
+    _warn_unsettled(summary, scene)
     return EXIT_OK
 
 
-def _warn_unsettled(summary, scene, engine: str = "edmd") -> None:
-    """Say loudly (stderr, even with -q) when measurements were made on unsettled beds, or on
-    beds no rule checked (the fixed rule: the plain reference, which records every tap settled)."""
+def _note_unchecked(scene, engine: str, log) -> None:
+    """The fixed rule records every tap settled without looking (it is the plain reference and
+    the runner tests' rule): say so before the run, beside the estimate."""
     if engine == "edmd" and scene.settling.rule == "fixed":
-        print(f"tapsuite: WARNING: [settling] rule = \"fixed\": every tap was measured at the end of "
-              f"{scene.tapping.interval:g} time units without checking that the bed had settled (the store "
-              "marks these taps settled); at the old 15-20 units the beds were still compacting "
-              "(docs/settling.md): use the converged rule for measurements", file=sys.stderr)
+        log(f"tapsuite: note: [settling] rule = \"fixed\": every tap is measured at the end of "
+            f"{scene.tapping.interval:g} time units without checking that the bed has settled (the store "
+            "marks these taps settled); at the old 15-20 units the beds were still compacting "
+            "(docs/settling.md): use the converged rule for measurements")
+
+
+def _warn_unsettled(summary, scene) -> None:
+    """Say loudly (stderr, even with -q) when measurements were made on unsettled beds."""
     if summary.unsettled:
         print(f"tapsuite: WARNING: {summary.unsettled} of {summary.measured} measurements in this run reached "
               f"the interval cap ([tapping] interval = {scene.tapping.interval:g}) with spheres still awake: "

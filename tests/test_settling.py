@@ -306,21 +306,25 @@ seed = 1
 
 
 def test_a_run_under_the_fixed_rule_says_no_tap_was_checked(tmp_path, capsys):
-    """The fixed rule records every tap settled without looking: the run says so, even with -q,
-    and a converged-rule run of the same bed says nothing of the kind."""
+    """The fixed rule records every tap settled without looking: the run says so before it
+    starts (with -q only the final line, as for every command), and a converged-rule run of the
+    same bed says nothing of the kind."""
     from tapsuite.cli import main
     from tiny_scene import cli_scene
 
     fixed = cli_scene("fixed")  # the runner tests' tiny scene, on the fixed rule (interval 5)
     converged = fixed.replace('rule = "fixed"', 'rule = "converged"\ncheck_every = 1.0\nwindow = 2.0')
-    said = '[settling] rule = "fixed": every tap was measured at the end of 5 time units without checking'
+    said = '[settling] rule = "fixed": every tap is measured at the end of 5 time units without checking'
     for name, text in (("fixed", fixed), ("converged", converged)):
         (tmp_path / f"{name}.toml").write_text(text, encoding="utf-8")
-        args = ["run", "edmd", str(tmp_path / f"{name}.toml"), "-o", str(tmp_path / f"{name}.h5"), "-q",
+        args = ["run", "edmd", str(tmp_path / f"{name}.toml"), "-o", str(tmp_path / f"{name}.h5"),
                 "--replicas", "1", "--amplitudes", "2"]
         assert main(args) == 0
         err = capsys.readouterr().err
         assert (said in err) == (name == "fixed"), err
+        assert name == "converged" or err.index(said) < err.index("tapsuite: wrote ")  # before the run
+        assert main(args[:-4] + ["-q", "--force", "--replicas", "1", "--amplitudes", "2"]) == 0
+        assert said not in capsys.readouterr().err
 
 
 #: A small converged-rule scene for the settling-study tests (20 spheres, 3 beds).
