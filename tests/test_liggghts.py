@@ -4,6 +4,10 @@ Skipped where LIGGGHTS is not installed (setup.sh installs it as root with apt).
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -192,3 +196,36 @@ def test_the_constant_e_contact_is_lammps_contact_to_rounding(tmp_path, speed):
     _, v1 = _read_dump(tmp_path / "w" / "tap_1.dump", 2)
     ref = lammps_collision("pair", stiffness=p.stiffness, restitution=0.5, speed=speed, timestep=p.timestep, gap=gap)
     assert (v1[1, 0] - v1[0, 0]) / speed == pytest.approx(ref.restitution_measured, rel=1e-9)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_liggghts_child_does_not_outlive_a_killed_worker():
+    """An interrupted run kills its pool workers without cleanup; the LIGGGHTS each started must
+    stop with it, not finish its taps as an orphan. A stand-in worker starts a long child the way
+    the engine starts LIGGGHTS, and is killed (SIGKILL: no handler runs)."""
+    worker = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from validation.liggghts_engine import run_tied; "
+                               "run_tied(['sleep', '60'])"],
+        cwd=Path(__file__).resolve().parents[1])
+    try:
+        children = Path(f"/proc/{worker.pid}/task/{worker.pid}/children")
+        deadline = time.monotonic() + 30
+        while not children.read_text().split() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        child = int(children.read_text().split()[0])
+        worker.kill()
+        worker.wait()
+        deadline = time.monotonic() + 10
+        while _alive(child) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(child), "the child outlived its killed parent"
+    finally:
+        worker.kill()
+
+
+def _alive(pid: int) -> bool:
+    """Running, not merely a zombie waiting to be reaped."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

@@ -26,11 +26,14 @@ the guard is applied when the run has ended).
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import re
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -47,6 +50,23 @@ from .liggghts_scene import POISSON_RATIO
 
 __all__ = ["LiggghtsError", "LiggghtsMissing", "LiggghtsOverlapError", "POISSON_RATIO", "find_liggghts",
            "liggghts_version", "youngs_modulus", "run_liggghts_taps", "INSTALL_HINT"]
+
+
+def _die_with_parent() -> None:
+    """In the LIGGGHTS child, before exec: be sent SIGTERM when the process that started it dies.
+
+    A pool worker stopped by an interrupted run is killed without running any cleanup, and
+    its LIGGGHTS would otherwise finish its taps as an orphan (minutes of CPU time each).
+    Linux's prctl(PR_SET_PDEATHSIG); elsewhere nothing.
+    """
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+
+
+def run_tied(cmd, **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run`` of a child that does not outlive its parent (:func:`_die_with_parent`)."""
+    return subprocess.run(cmd, preexec_fn=_die_with_parent, **kwargs)
+
 
 INSTALL_HINT = ("install it with `apt-get update && apt-get install -y liggghts` (Debian/Ubuntu, as root; "
                 "setup.sh does this when it can), or put a `liggghts` binary on PATH")
@@ -194,7 +214,7 @@ def run_liggghts_taps(data_file: str | os.PathLike, amplitude: float, *, params:
     try:
         if taps:
             try:
-                run = subprocess.run(cmd, cwd=out, capture_output=True, text=True, timeout=timeout)
+                run = run_tied(cmd, cwd=out, capture_output=True, text=True, timeout=timeout)
             except subprocess.TimeoutExpired:
                 raise LiggghtsError(f"LIGGGHTS did not finish {taps} taps of N = {n} within {timeout:g} s; "
                                     f"raise the timeout or run fewer taps (log: {out / 'log.liggghts'})") from None
