@@ -16,8 +16,12 @@ claim) below the spread at which the paper's own test would reject only 5 % of t
 at a KS resolution coarser than I_RESOLVED_EPS; 3b compares only equal replica counts
 (`tapsuite analyze --common-replicas`), and I's error is floored at one tap; claim 5 fails
 only at the size where the paper's curvature is detectable (EDWARDS_CURVATURE_REPLICAS); claim 3a is the
-weighted least-squares slope of <V>(A) (Spearman beside it: with six amplitudes one
-neighbour swap already misses p = 0.01); 4b orders spreads only by non-overlapping intervals.
+weighted least-squares slope of <V>(A), each <V> the replicas' time averages over one window
+common to every amplitude, from the latest burn-in the replica test used (Spearman beside it:
+with six amplitudes one neighbour swap already misses p = 0.01); 4b orders spreads only by
+non-overlapping intervals; 4c fails only where a spread is bounded *above* PAPER_GAP_BAR_SD
+(the symmetric of 4a's failure); a "size that would decide" is projected with the test's own
+law (the F distribution of the replica test, the verdict's own t quantile for 3a).
 
 A run at another bed size maps the paper's amplitudes onto its own by a factor
 (``amplitude_factor``: the reproduction's N = 250 uses A' = 0.50 A, studies/reproduction);
@@ -33,7 +37,7 @@ from scipy import stats
 
 from analysis.exact import spearman_exact
 from analysis.render import flatten
-from analysis.replica_ergodicity import spread_bound
+from analysis.replica_ergodicity import MAX_BATCHES, spread_bound
 from analysis.scope import EDWARDS_CURVATURE_REPLICAS, I_RESOLVED_EPS, RESOLVED_EPS, replicas_for_eps
 
 HOLDS, FAILS, UNDECIDED, NOT_RUN = "holds", "fails", "cannot be decided at this size", "not run"
@@ -48,6 +52,9 @@ BOOTSTRAP, SEED = 1000, 20120601
 #: Claim 2's "much later": I(A) at least this many times the first tap at which the k = 1
 #: criterion holds (the paper: the k = 1 test passes within a few taps, I(7.5) = 164).
 LATER_FACTOR = 3.0
+#: ... and at least this many taps later: with the k = 1 pass at tap 0 or 1 a factor alone would
+#: call I = 4 "much later" (the paper's gap is ~160 taps).
+LATER_MIN_TAPS = 10
 #: The replica spread (ensemble sd) below which the paper's own Fig. 4 test would reject
 #: ergodicity only 5 % of the time: KS at 99 % (eps* = 1.63 sqrt(1/1000 + 1/2000) = 0.063)
 #: between ~1000 uncorrelated trajectory values, whose mean sits mu ~ N(0, sigma_r) off the
@@ -112,11 +119,50 @@ def _eps(c: dict) -> float:
     return float(c["eps_star"]) if c.get("eps_star") is not None else math.nan
 
 
-def _replicas_to_tell(n: int, effect: float, se: float) -> int | None:
-    """Replicas at which an effect of this size lies Z errors from 0, errors ~ 1/sqrt(n)."""
-    if not (math.isfinite(effect) and math.isfinite(se)) or effect == 0 or se <= 0:
+def _replicas_to_tell(n: int, effect: float, se: float, z: float = Z) -> int | None:
+    """Replicas at which an effect of this size lies ``z`` errors from 0, errors ~ 1/sqrt(n)."""
+    if not (math.isfinite(effect) and math.isfinite(se) and math.isfinite(z)) or effect == 0 or se <= 0:
         return None
-    return int(math.ceil(n * (Z * se / abs(effect)) ** 2))
+    return int(math.ceil(n * (z * se / abs(effect)) ** 2))
+
+
+#: Claim 3a's window must leave at least this many taps after its start.
+MIN_WINDOW_TAPS = 10
+
+
+def common_window(summary: dict, ensembles: dict) -> tuple[int | None, str]:
+    """The first tap of the window every amplitude's <V> is averaged over, and why: the latest
+    burn-in the replica test used at any amplitude (--replica-burn-in, or I(A) + 1 if later), or,
+    where it did not run, I(A) + 1 (half the taps if not converged); None when fewer than
+    MIN_WINDOW_TAPS taps would remain."""
+    rep, conv = summary.get("replica_ergodicity") or {}, summary["convergence"]
+    given = (summary.get("settings") or {}).get("replica_burn_in")
+    starts = {}
+    for a in summary["amplitudes"]:
+        e, c = rep.get(_key(a)), conv.get(_key(a)) or {}
+        taps = ensembles[a].shape[1] - 1
+        b = (int(e["burn_in"]) if e and e.get("burn_in") is not None else
+             int(c["I"]) + 1 if c.get("converged") and c.get("I") is not None else (taps + 1) // 2)
+        starts[float(a)] = max(b, int(given)) if given is not None else b
+    if not starts:
+        return None, "no amplitude"
+    a_max = max(starts, key=starts.get)
+    start = starts[a_max]
+    origin = f"the latest burn-in, A = {a_max:g}'s"
+    if start > min(e.shape[1] for e in ensembles.values()) - 1 - MIN_WINDOW_TAPS:
+        return None, f"{origin} at tap {start} leaves fewer than {MIN_WINDOW_TAPS} taps"
+    return start, origin
+
+
+def window_mean(ensemble, start: int) -> tuple[float, float | None, int]:
+    """<V> over taps start..T: the mean of the complete replicas' time averages, its standard
+    error over the replicas (independent runs), and their number."""
+    e = np.asarray(ensemble, dtype=np.float64)
+    e = e[np.isfinite(e).all(axis=1)]
+    avg = e[:, start:].mean(axis=1)
+    if len(avg) < 2:
+        return (float(avg.mean()) if len(avg) else math.nan), None, len(avg)
+    return float(avg.mean()), float(avg.std(ddof=1) / math.sqrt(len(avg))), len(avg)
 
 
 def narrowing(ensemble, invariant_tap: int, *, seed: int = SEED, resamples: int = BOOTSTRAP):
@@ -159,14 +205,18 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             v, need = UNDECIDED, (f"narrowed, but the invariant shape is seen only at eps* = {eps1:.2g}"
                                   + (f": ~{replicas_for_eps(RESOLVED_EPS, eps1, n)} replicas resolve {RESOLVED_EPS:g}"
                                      if math.isfinite(eps1) else ""))
-        elif ratio - Z * se > 1 or c["verdict"] == "never converges":
+        elif ratio - Z * se > 1:
             v, need = FAILS, ""
         else:
+            # not converged within the run (or not testable) is a finite window, not the opposite
             v = UNDECIDED
             k = _replicas_to_tell(n, 1 - ratio, se)
             need = "; ".join(x for x in (
                 f"~{k} replicas to tell the narrowing" if k and ratio + Z * se >= 1 else "",
-                f"the convergence test: {c.get('reason') or c['verdict']}" if not c["converged"] else "") if x)
+                (f"no invariant shape within the run's {int(c['taps'])} taps: a longer run"
+                 if c["verdict"] == "never converges" and c.get("taps") is not None
+                 else "no invariant shape within the run: a longer run" if c["verdict"] == "never converges"
+                 else f"the convergence test: {c.get('reason') or c['verdict']}") if not c["converged"] else "") if x)
         out.append(Claim("1", "histograms narrow from rho_0 and reach an invariant shape",
                          f"Fig. 1 ({m.label(FIG1_AMPLITUDE)})", ours, v, need))
 
@@ -183,7 +233,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         rows.append(f"{m.label(pa)}: k = 1 below eps* from tap {k1}, I = {_fmt(i, ise)} (eps* = {eps:.2g})")
         if c["converged"] and k1 is not None and ise is not None:
             ise = max(float(ise), I_SE_FLOOR)
-            bar = LATER_FACTOR * max(int(k1), 1)
+            bar = max(LATER_FACTOR * max(int(k1), 1), int(k1) + LATER_MIN_TAPS)
             if i - Z * ise > bar:
                 verdicts.append(HOLDS)
             elif i + Z * ise < bar and eps <= I_RESOLVED_EPS:
@@ -196,45 +246,53 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
                              f"see the paper's slow relaxation (eps* <= {I_RESOLVED_EPS:.3g}{more})")
             else:
                 verdicts.append(UNDECIDED)
-                needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} against {LATER_FACTOR:g} x tap {k1}: a smaller "
-                             "error on I (more replicas)")
+                needs.append(f"{m.label(pa)}: I = {_fmt(i, ise)} against tap {bar:g} ({LATER_FACTOR:g} x tap {k1}, "
+                             f"and {LATER_MIN_TAPS} taps later at least): a smaller error on I (more replicas)")
         else:
             verdicts.append(UNDECIDED)
             needs.append(f"{m.label(pa)}: {c.get('reason') or c['verdict']}")
     v = (NOT_RUN if not rows else HOLDS if verdicts and all(x == HOLDS for x in verdicts)
          else FAILS if FAILS in verdicts else UNDECIDED)
     out.append(Claim("2", f"D[rho_i, rho_i+1] falls below eps* early, yet I(A) is much later (here: I >= "
-                          f"{LATER_FACTOR:g} x the first k = 1 pass, beyond I's error)",
+                          f"{LATER_FACTOR:g} x the first k = 1 pass and {LATER_MIN_TAPS} taps after it, "
+                          "beyond I's error)",
                      f"I(7.5) = {I_PAPER[7.5]}", "; ".join(rows), v, "; ".join(needs)))
 
     # --- 3a. <V> grows with A
     amps = sorted(float(x) for x in summary["amplitudes"])
-    vols = [conv[_key(x)]["mean_volume"] for x in amps]
-    ses = [conv[_key(x)]["mean_volume_se"] for x in amps]
-    n3 = min(int(conv[_key(x)]["n_replicas"]) for x in amps)
-    if len(amps) >= 2 and all(math.isfinite(e) and e > 0 for e in ses):
-        # the weighted least-squares slope of <V> against A with its error (the errors are the
-        # replicas' own; amplitudes are run on independent taps past I(A)); Spearman beside it
-        # (with 6 amplitudes one neighbour swap gives p = 0.017, and 6.32, 6.4 are 0.08 apart)
+    start, origin = common_window(summary, ensembles)
+    means = {x: window_mean(ensembles[x], start) for x in amps} if start is not None else {}
+    vols = [means[x][0] for x in amps] if means else []
+    ses = [means[x][1] for x in amps] if means else []
+    n3 = min((means[x][2] for x in amps), default=0) if means else 0
+    if len(amps) >= 2 and means and all(e is not None and math.isfinite(e) and e > 0 for e in ses):
+        # the weighted least-squares slope of <V> against A with its error (each <V> the mean of
+        # independent replicas' time averages over one window common to every amplitude, so that
+        # no amplitude's mean includes taps another's excludes); Spearman beside it
         w = 1.0 / np.asarray(ses) ** 2
         x, y = np.asarray(amps), np.asarray(vols)
         xm = float(np.sum(w * x) / np.sum(w))
         sxx = float(np.sum(w * (x - xm) ** 2))
         slope = float(np.sum(w * (x - xm) * y) / sxx)
         slope_se = 1.0 / math.sqrt(sxx)
-        # two amplitudes: the slope's error comes from the replicas' own errors, each from n3
-        # replicas: Student t with n3 - 1 degrees of freedom rather than the normal's 1.96
+        # the errors are the replicas' own, each from n3 replicas: Student t with n3 - 1 degrees
+        # of freedom; where the scatter about the line exceeds them (chi^2 / dof > 1), the error
+        # is the scatter's, with k - 2 degrees of freedom (Birge's ratio)
         z3 = float(stats.t.ppf(0.975, n3 - 1)) if n3 >= 2 else math.inf
+        birge = 1.0
         if len(amps) >= 3:
-            # scatter about the line beyond the errors widens the slope's error; and the weights
-            # come from a few replicas each: Student t with k - 2 degrees of freedom
             icpt = float(np.sum(w * y) / np.sum(w)) - slope * xm
             chi2 = float(np.sum(w * (y - icpt - slope * x) ** 2))
-            slope_se *= math.sqrt(max(1.0, chi2 / (len(amps) - 2)))
-            z3 = float(stats.t.ppf(0.975, len(amps) - 2))
+            birge = chi2 / (len(amps) - 2)
+            if birge > 1.0:
+                slope_se *= math.sqrt(birge)
+                z3 = float(stats.t.ppf(0.975, len(amps) - 2))
         steps = [(vols[i + 1] - vols[i]) / math.hypot(ses[i], ses[i + 1]) for i in range(len(amps) - 1)]
         sp = spearman_exact(amps, vols) if len(amps) >= 3 else None
-        ours = (f"d<V>/dA = {_fmt(slope, slope_se)} (weighted least squares, {len(amps)} amplitudes); "
+        ours = (f"d<V>/dA = {_fmt(slope, slope_se)} (weighted least squares, {len(amps)} amplitudes, "
+                f"{n3} replicas' averages over taps {start}-{min(e.shape[1] for e in ensembles.values()) - 1}, "
+                f"from {origin}"
+                + (f"; scatter about the line chi^2/dof = {birge:.2g}" if birge > 1 else "") + "); "
                 + (f"Spearman rho = {sp.rho:.2f}, exact p = {sp.pvalue:.2g}; " if sp else "")
                 + f"neighbour steps in errors: {', '.join(f'{z:+.1f}' for z in steps)}")
         if slope > z3 * slope_se:
@@ -243,10 +301,16 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             v, need = FAILS, ""
         else:
             v = UNDECIDED
-            k = _replicas_to_tell(n3, slope, slope_se)
-            need = f"~{k} replicas per amplitude if the slope stays as measured" if k else "smaller errors on <V>"
+            # at the verdict's own quantile; the scatter counted as if it shrank with the
+            # replicas, so a lower bound where it is curvature rather than noise
+            k = _replicas_to_tell(n3, slope, slope_se, z=z3)
+            need = ((f"~{k} replicas per amplitude if the slope stays as measured"
+                     + (" (at least: the scatter about the line may not shrink with replicas)" if birge > 1 else ""))
+                    if k else "smaller errors on <V>")
     else:
-        ours, v, need = f"{len(amps)} amplitudes", UNDECIDED, "at least 2 amplitudes with errors on <V>"
+        ours, v = f"{len(amps)} amplitudes", UNDECIDED
+        need = ("at least 2 amplitudes with errors on <V>" if start is not None or len(amps) < 2
+                else f"a window common to every amplitude ({origin})")
     out.append(Claim("3a", "<V> grows with A", "Fig. 3", ours, v, need))
 
     # --- 3b. I(A) non-monotonic: rises 6 -> 7.5, falls 7.5 -> 8
@@ -298,7 +362,10 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     # for claim 4c); by trajectory, its detectable shift below the same.
     amps4 = NONERGODIC + ERGODIC
     mapped = {pa: m(pa) for pa in amps4}
-    use_rep = all(a is not None and _key(a) in rep for a in mapped.values())
+    # the replica test wherever it ran at every amplitude this run maps (an amplitude the run does
+    # not have leaves its claim "not run", not a switch to the trajectory test)
+    run_here = [a for a in mapped.values() if a is not None]
+    use_rep = bool(run_here) and all(_key(a) in rep for a in run_here)
     src = rep if use_rep else erg
     res = {pa: (src.get(_key(a)) if a is not None else None) for pa, a in mapped.items()}
 
@@ -336,18 +403,33 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         what = ("" if d is None or words[pa] == "nonergodic" else
                 f"; spread <= {d:.2g} sd at {100 * (1 - 0.05 / k_of(pa)):.3g} %" if use_rep
                 else f"; detects shifts >= {d:.2g} sd")
-        return (str(e.get("verdict")).split(": could")[0].split(": their spread")[0] + what
-                + (f"; spread {e['between_fraction']:.2g} sd" if words[pa] == "nonergodic"
-                   and e.get("between_fraction") is not None else ""))
+        head = str(e.get("verdict")).split(": could")[0].split(": their spread")[0]
+        if words[pa] == "nonergodic" and use_rep:
+            # what a disagreement shows, kept: the window it was seen over and its two readings
+            head += (f"; spread {e['between_fraction']:.2g} sd" if e.get("between_fraction") is not None else "")
+            if e.get("between_low") is not None and math.isfinite(e["between_low"]):
+                head += f" [{e['between_low']:.2g}, {e['between_high']:.2g}]"
+            if e.get("taps") is not None:
+                head += f" over {int(e['taps'])} taps: nonergodic, or mixing slower than that window"
+            return head
+        return (head + what + (f"; spread {e['between_fraction']:.2g} sd" if words[pa] == "nonergodic"
+                               and e.get("between_fraction") is not None else ""))
 
-    source = "across the replicas" if use_rep else "by trajectory"
+    source = ("across the replicas" if use_rep else "by trajectory" if any(r is not None for r in res.values())
+              else "neither across the replicas nor by trajectory at every amplitude")
     ws = [words[pa] for pa in NONERGODIC]
     if None in ws:
         v4a, need4a = NOT_RUN, ""
     elif all(w == "nonergodic" for w in ws):
         v4a, need4a = HOLDS, ""
     elif any(w == "ergodic" and bounded[pa] for pa, w in zip(NONERGODIC, ws)):
-        v4a, need4a = FAILS, ""
+        # in the time averages: the replica test compares first moments only, so a difference in
+        # the distributions' shape (what the paper's KS test sees) is not excluded
+        v4a = FAILS
+        need4a = ("in the means: " + ", ".join(m.label(pa) for pa, w in zip(NONERGODIC, ws) if w == "ergodic"
+                                               and bounded[pa])
+                  + " bounded below the bar; a difference of shape between the replicas' histograms is not "
+                    "tested (the paper's KS compares whole distributions)") if use_rep else ""
     else:
         v4a = UNDECIDED
         need4a = "; ".join(f"{m.label(pa)}: " + (f"{res[pa].get('verdict')}" if words[pa] != "ergodic" else
@@ -355,7 +437,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
                                                  f"{f'{bounds[pa]:.2g}' if bounds[pa] is not None else 'n/a'} sd is allowed "
                                                  f"(to fail the claim: bounded below {PAPER_GAP_BAR_SD:.2g} sd, "
                                                  "where the paper's test would reject 5 % of the time"
-                                                 + _to_bound(res[pa], bounds[pa], PAPER_GAP_BAR_SD) + ")")
+                                                 + _to_bound(res[pa], PAPER_GAP_BAR_SD, 0.05 / k_of(pa)) + ")")
                            for pa in NONERGODIC if words[pa] != "nonergodic")
     out.append(Claim("4a", "trajectories are nonergodic at A = 4.5, 6.5, 7.5", f"Fig. 4 (tested {source})",
                      "; ".join(f"{m.label(pa)}: {txt(pa)}" for pa in NONERGODIC), v4a, need4a))
@@ -366,12 +448,20 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         v4c, need4c = NOT_RUN, ""
     elif all(w == "ergodic" and bounded[pa] for pa, w in zip(ERGODIC, ws)):
         v4c, need4c = HOLDS, ""
-    elif any(w == "nonergodic" for w in ws):
+    elif any(w == "nonergodic" and (not use_rep or _above_bar(res[pa])) for pa, w in zip(ERGODIC, ws)):
+        # by trajectory, the paper's own test rejecting; across replicas, the symmetric of 4a's
+        # failure: a spread bounded above the bar (below it the paper's test was blind to it)
         v4c, need4c = FAILS, ""
+    elif any(w == "nonergodic" for w in ws):
+        v4c = UNDECIDED
+        need4c = "; ".join(f"{m.label(pa)}: the replica averages disagree, but their spread is not bounded above "
+                           f"{PAPER_GAP_BAR_SD:.2g} sd (interval from {_fmt(res[pa].get('between_low'))}), "
+                           "where the paper's test would see it at all: a spread this small does not contradict it"
+                           for pa, w in zip(ERGODIC, ws) if w == "nonergodic")
     else:
         v4c = UNDECIDED
-        sizes = "; ".join(f"{m.label(pa)}{_to_bound(res[pa], bounds[pa], tol)}" for pa in ERGODIC
-                          if res[pa] is not None and not bounded[pa])
+        sizes = "; ".join(f"{m.label(pa)}{_to_bound(res[pa], tol, 0.05 / k_of(pa))}" for pa in ERGODIC
+                          if res[pa] is not None and not bounded[pa] and words[pa] != "nonergodic")
         need4c = (f"power: the spread bounded below {tol:.2g} sd at both amplitudes ({PAPER_GAP_BAR_SD:.2g} sd, "
                   "where the paper's test would reject 5 % of the time, or the smallest nonergodic spread "
                   "measured): more replicas or taps" + (f" ({sizes})" if sizes else ""))
@@ -416,14 +506,62 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
     return out
 
 
-def _to_bound(e: dict | None, b: float | None, target: float) -> str:
-    """The replicas at which a spread bounded at ``b`` would be bounded at ``target``: the bound
-    shrinks about as 1 / sqrt(replicas) at fixed taps (the replicas' averages are its samples),
-    so R' ~ R (b / target)^2; an estimate, for a spread that stays as measured."""
-    r = (e or {}).get("replicas")
-    if b is None or not (math.isfinite(b) and b > 0) or not r or not target > 0:
+def _above_bar(e: dict | None) -> bool:
+    """Whether a replica test bounds the spread above PAPER_GAP_BAR_SD (its 95 % interval's low end)."""
+    low = (e or {}).get("between_low")
+    return low is not None and math.isfinite(low) and low > PAPER_GAP_BAR_SD
+
+
+def _median_bound(f_hat: float, r: int, b: int, w: float, q: float) -> float:
+    """The spread bound (ensemble sd, at quantile ``q``) that R replicas of b batches give when F
+    comes out at its median under the variance ratio f_hat = 1 + b theta (theta in units of the
+    batch variance, w = sigma_batch / ensemble sd)."""
+    d1, d2 = r - 1, r * (b - 1)
+    return math.sqrt(max(0.0, (f_hat * stats.f.ppf(0.5, d1, d2) / stats.f.ppf(q, d1, d2) - 1.0) / b)) * w
+
+
+def _smallest(pred, lo: int, cap: int) -> int | None:
+    """The smallest integer n in [lo, cap] with pred(n), for pred monotone in n; None if none."""
+    hi = lo
+    while not pred(hi):
+        if hi >= cap:
+            return None
+        hi = min(cap, 2 * hi)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if pred(mid) else (mid + 1, hi)
+    return lo
+
+
+def _to_bound(e: dict | None, target: float, q: float) -> str:
+    """The size at which the replica test's bound on the spread (at quantile ``q``) would fall
+    below ``target`` half the time, for a spread that stays as measured: more replicas at these
+    taps, or more taps per replica at these replicas. Projected with the test's own law,
+    F / (1 + b theta) ~ F(R - 1, R (b - 1)) (analysis.replica_ergodicity.spread_bound): the bound
+    falls only about as R^(-1/4) with replicas (the F quantiles close in as 1 / sqrt(R)) and as
+    T^(-1/2) with taps (each batch mean sharpens), so taps are the cheaper lever. Batches grow
+    with the taps as the test forms them (up to MAX_BATCHES), of the same length in tau_int."""
+    e = e or {}
+    f, w, r, b, t = (e.get(k) for k in ("f_statistic", "within_fraction", "replicas", "batches", "taps"))
+    if None in (f, w, r, b, t) or not (math.isfinite(f) and math.isfinite(w) and w > 0) or b < 2 or not target > 0:
         return ""
-    return f": ~{math.ceil(int(r) * (b / target) ** 2)} replicas at these taps"
+    r, b, t = int(r), int(b), int(t)
+    theta = max(0.0, (f - 1.0) / b)                   # the point estimate, batch-variance units
+    if math.sqrt(theta) * w >= target:
+        return (f": the spread as measured ({math.sqrt(theta) * w:.2g} sd) is itself above {target:.2g} sd, "
+                "so no size bounds it below")
+    cap = 10 ** 6
+    rr = _smallest(lambda n: _median_bound(1 + b * theta, n, b, w, q) < target, r, cap)
+
+    def at_taps(n: int) -> bool:                      # n taps per replica after the burn-in
+        k = n / t
+        b2 = max(b, min(MAX_BATCHES, int(b * k)))
+        m_ratio = (n / b2) / (t / b)                  # batch length against the current one
+        return _median_bound(1 + b2 * theta * m_ratio, r, b2, w / math.sqrt(m_ratio), q) < target
+    tt = _smallest(at_taps, t, cap)
+    parts = ([f"~{rr} replicas at these taps"] if rr else []) + (
+        [f"~{tt} taps per replica after the burn-in at these {r} replicas"] if tt else [])
+    return (": " + " or ".join(parts) + " (the bound's median)") if parts else ""
 
 
 def _gap_grows(res: dict, m, use_rep: bool) -> tuple[str, str, str]:

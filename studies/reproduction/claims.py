@@ -41,6 +41,9 @@ def main() -> None:
         data = load_volumes(store, measure=s.get("measure", "volume"), common_replicas=True)
         for a, e in data.ensembles.items():
             n, have = s["convergence"].get(repr(float(a)), {}).get("n_replicas"), int(np.isfinite(e).all(axis=1).sum())
+            if n is None:
+                raise SystemExit(f"claims.py: {summary} has no convergence result at A = {a:g} (the store has "
+                                 f"{have} complete replicas there; the report's notes say why it was skipped)")
             if n != have:
                 raise SystemExit(f"claims.py: {summary} judged {n} replicas at A = {a:g}, the store's common "
                                  f"replicas are {have}: regenerate the report with the README's "
