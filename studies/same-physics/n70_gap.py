@@ -117,13 +117,13 @@ def markdown(out: dict) -> str:
     if "rest" in out:
         lines += ["## EDMD's V at rest against at the stop (the same trajectories)", "",
                   "Paired Δφ/φ = rest − stop in % (`edmd-rest.h5` against `edmd.h5`); tap 0 is the "
-                  "prepared bed, read at once by both.", "",
+                  "prepared bed, which the rest scene reads over the window too.", "",
                   "| measure | A | pairs | " + " | ".join(f"tap {t}" for t in range(4)) + " | tail |",
                   "|---|---|---|---|---|---|---|---|"]
         for a, r in out["rest"].items():
             for m, g in r.items():
                 lines.append(f"| {'V' if m == 'volume' else 'bulk'} | {a} | {g['pairs']} | "
-                             + " | ".join(_pm(t, 3) for t in g["per_tap"]) + f" | {_pm(g['tail'], 3)} |")
+                             + " | ".join(_pm(t, 4) for t in g["per_tap"]) + f" | {_pm(g['tail'], 4)} |")
         lines.append("")
     for ref_name, legs in out["legs"].items():
         lines += _gap_tables(ref_name, legs)
