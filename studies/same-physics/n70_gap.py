@@ -15,8 +15,8 @@ things of the same pairs that the verdict's reader needs (README, "Verdicts"):
 * **What does EDMD's reading of V add?** EDMD reads V at the rule's stop, its top sphere
   somewhere in its bounce; the DEM legs read a bed at rest. ``edmd-rest.h5`` (when present) is
   the same EDMD trajectories, bitwise, with V read at the bottom of every sphere's bounce over
-  2 time units after the stop (``tc1e-3-rest.toml``): the paired V(rest) − V(stop) is that
-  reading's offset alone, and the gap tables are repeated against it.
+  2 time units after the stop (``tc1e-3-rest.toml``): the paired V(rest) − V(stop) on the beds it
+  holds is that reading's offset alone.
 * **Where in the bed is it?** V is the top sphere's height (max z + 1/2) and the bulk volume the
   centre of mass's (2 <z>), both times the base area: their difference per bed, the surface's
   width ``w = (V - V_bulk) / (Lx Ly)`` in diameters, says whether a DEM bed that is denser in
@@ -164,14 +164,15 @@ def main(argv=None) -> None:
                     help="the folder with edmd.h5 (and edmd-rest.h5, when run) and the legs' stores")
     args = ap.parse_args(argv)
     measures = ("volume", "bulk_volume")
-    refs = {name: {m: load_volumes(args.folder / name, measure=m) for m in measures}
-            for name in ("edmd.h5", "edmd-rest.h5") if (args.folder / name).exists()}
+    refs = {"edmd.h5": {m: load_volumes(args.folder / "edmd.h5", measure=m) for m in measures}}
     stop = refs["edmd.h5"]
+    rest = args.folder / "edmd-rest.h5"
     amplitudes = stop["volume"].amplitudes
     area = float(np.prod(stop["volume"].box_lengths))
     out = {"folder": str(args.folder), "tail_taps": list(TAIL), "outlier_mads": OUTLIER_MADS, "legs": {}}
-    if "edmd-rest.h5" in refs:
-        out["rest"] = {f"{a:g}": rest_rows(stop, refs["edmd-rest.h5"], a) for a in amplitudes}
+    if rest.exists():
+        at_rest = {m: load_volumes(rest, measure=m) for m in measures}
+        out["rest"] = {f"{a:g}": rest_rows(stop, at_rest, a) for a in amplitudes}
     for leg in LEGS:
         stores = {m: load_volumes(args.folder / f"{leg}.h5", measure=m) for m in measures}
         for name, ref in refs.items():
