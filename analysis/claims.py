@@ -130,11 +130,11 @@ def _replicas_to_tell(n: int, effect: float, se: float, z: float = Z) -> int | N
 MIN_WINDOW_TAPS = 10
 
 
-def common_window(summary: dict, ensembles: dict) -> tuple[int | None, str]:
-    """The first tap of the window every amplitude's <V> is averaged over, and why: the latest
+def common_window(summary: dict, ensembles: dict) -> tuple[tuple[int | None, int], str]:
+    """(first, last) tap of the window every amplitude's <V> is averaged over, and why: the latest
     burn-in the replica test used at any amplitude (--replica-burn-in, or I(A) + 1 if later), or,
     where it did not run, I(A) + 1 (half the taps if not converged); None when fewer than
-    MIN_WINDOW_TAPS taps would remain."""
+    MIN_WINDOW_TAPS taps would remain (first None)."""
     rep, conv = summary.get("replica_ergodicity") or {}, summary["convergence"]
     given = (summary.get("settings") or {}).get("replica_burn_in")
     starts = {}
@@ -145,13 +145,13 @@ def common_window(summary: dict, ensembles: dict) -> tuple[int | None, str]:
              int(c["I"]) + 1 if c.get("converged") and c.get("I") is not None else (taps + 1) // 2)
         starts[float(a)] = max(b, int(given)) if given is not None else b
     if not starts:
-        return None, "no amplitude"
+        return (None, 0), "no amplitude"
     a_max = max(starts, key=starts.get)
-    start = starts[a_max]
+    start, last = starts[a_max], min(e.shape[1] for e in ensembles.values()) - 1
     origin = f"the latest burn-in, A = {a_max:g}'s"
-    if start > min(e.shape[1] for e in ensembles.values()) - 1 - MIN_WINDOW_TAPS:
-        return None, f"{origin} at tap {start} leaves fewer than {MIN_WINDOW_TAPS} taps"
-    return start, origin
+    if start > last - MIN_WINDOW_TAPS:
+        return (None, last), f"{origin} at tap {start} leaves fewer than {MIN_WINDOW_TAPS} taps"
+    return (start, last), origin
 
 
 def window_mean(ensemble, start: int) -> tuple[float, float | None, int]:
@@ -211,12 +211,15 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
             # not converged within the run (or not testable) is a finite window, not the opposite
             v = UNDECIDED
             k = _replicas_to_tell(n, 1 - ratio, se)
+            if c["converged"]:
+                window = ""
+            elif c["verdict"] == "never converges":
+                taps = f"'s {int(c['taps'])} taps" if c.get("taps") is not None else ""
+                window = f"no invariant shape within the run{taps}: a longer run"
+            else:
+                window = f"the convergence test: {c.get('reason') or c['verdict']}"
             need = "; ".join(x for x in (
-                f"~{k} replicas to tell the narrowing" if k and ratio + Z * se >= 1 else "",
-                (f"no invariant shape within the run's {int(c['taps'])} taps: a longer run"
-                 if c["verdict"] == "never converges" and c.get("taps") is not None
-                 else "no invariant shape within the run: a longer run" if c["verdict"] == "never converges"
-                 else f"the convergence test: {c.get('reason') or c['verdict']}") if not c["converged"] else "") if x)
+                f"~{k} replicas to tell the narrowing" if k and ratio + Z * se >= 1 else "", window) if x)
         out.append(Claim("1", "histograms narrow from rho_0 and reach an invariant shape",
                          f"Fig. 1 ({m.label(FIG1_AMPLITUDE)})", ours, v, need))
 
@@ -260,11 +263,10 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
 
     # --- 3a. <V> grows with A
     amps = sorted(float(x) for x in summary["amplitudes"])
-    start, origin = common_window(summary, ensembles)
-    means = {x: window_mean(ensembles[x], start) for x in amps} if start is not None else {}
-    vols = [means[x][0] for x in amps] if means else []
-    ses = [means[x][1] for x in amps] if means else []
-    n3 = min((means[x][2] for x in amps), default=0) if means else 0
+    (start, last), origin = common_window(summary, ensembles)
+    means = [window_mean(ensembles[x], start) for x in amps] if start is not None else []
+    vols, ses, counts = (list(t) for t in zip(*means)) if means else ([], [], [])
+    n3 = min(counts, default=0)
     if len(amps) >= 2 and means and all(e is not None and math.isfinite(e) and e > 0 for e in ses):
         # the weighted least-squares slope of <V> against A with its error (each <V> the mean of
         # independent replicas' time averages over one window common to every amplitude, so that
@@ -290,7 +292,7 @@ def judge(summary: dict, ensembles: dict, *, amplitude_factor: float = 1.0) -> l
         steps = [(vols[i + 1] - vols[i]) / math.hypot(ses[i], ses[i + 1]) for i in range(len(amps) - 1)]
         sp = spearman_exact(amps, vols) if len(amps) >= 3 else None
         ours = (f"d<V>/dA = {_fmt(slope, slope_se)} (weighted least squares, {len(amps)} amplitudes, "
-                f"{n3} replicas' averages over taps {start}-{min(e.shape[1] for e in ensembles.values()) - 1}, "
+                f"{n3} replicas' averages over taps {start}-{last}, "
                 f"from {origin}"
                 + (f"; scatter about the line chi^2/dof = {birge:.2g}" if birge > 1 else "") + "); "
                 + (f"Spearman rho = {sp.rho:.2f}, exact p = {sp.pvalue:.2g}; " if sp else "")
@@ -516,8 +518,7 @@ def _median_bound(f_hat: float, r: int, b: int, w: float, q: float) -> float:
     """The spread bound (ensemble sd, at quantile ``q``) that R replicas of b batches give when F
     comes out at its median under the variance ratio f_hat = 1 + b theta (theta in units of the
     batch variance, w = sigma_batch / ensemble sd)."""
-    d1, d2 = r - 1, r * (b - 1)
-    return math.sqrt(max(0.0, (f_hat * stats.f.ppf(0.5, d1, d2) / stats.f.ppf(q, d1, d2) - 1.0) / b)) * w
+    return spread_bound(f_hat * stats.f.ppf(0.5, r - 1, r * (b - 1)), r, b, w, q)
 
 
 def _smallest(pred, lo: int, cap: int) -> int | None:

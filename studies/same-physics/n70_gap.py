@@ -43,9 +43,9 @@ TAIL = (2, 3)          # the taps the verdict reads (tapsuite compare --tail 2 o
 OUTLIER_MADS = 3.5     # a pair this many scaled MADs from the median is named and left out once
 
 
-def _mean_se(x: np.ndarray) -> tuple[float, float]:
+def _mean_se(x: np.ndarray) -> dict:
     x = x[np.isfinite(x)]
-    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(x.size))
+    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(x.size))}
 
 
 def _pairs(ref: dict, leg: dict, a: float, measure: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -62,7 +62,7 @@ def gap_rows(ref: dict, leg: dict, a: float, measure: str) -> dict:
     idx, e, d = _pairs(ref, leg, a, measure)
     rel = 100.0 * (e / d - 1.0)                 # Δφ/φ = V_edmd / V_dem - 1 (φ ∝ 1/V), in %
     tail = rel[:, list(TAIL)].mean(axis=1)
-    per_tap = [dict(zip(("mean", "se"), _mean_se(rel[:, t]))) for t in range(rel.shape[1])]
+    per_tap = [_mean_se(rel[:, t]) for t in range(rel.shape[1])]
     taps = np.arange(1, rel.shape[1], dtype=float)
     slopes = np.polyfit(taps, rel[:, 1:].T, 1)[0]          # each pair's gap against its taps 1-3
     med = float(np.median(tail))
@@ -70,13 +70,13 @@ def gap_rows(ref: dict, leg: dict, a: float, measure: str) -> dict:
     far = np.abs(tail - med) > OUTLIER_MADS * mad
     w = stats.wilcoxon(tail) if tail.size >= 6 else None
     return {"pairs": int(tail.size),
-            "tail": dict(zip(("mean", "se"), _mean_se(tail))),
+            "tail": _mean_se(tail),
             "median": med, "wilcoxon_p": float(w.pvalue) if w is not None else None,
-            "without_outliers": dict(zip(("mean", "se"), _mean_se(tail[~far]))),
+            "without_outliers": _mean_se(tail[~far]),
             "outliers": [{"replica": int(i), "gap_percent": float(g)} for i, g in zip(idx[far], tail[far])],
             "beyond_1_percent": int((np.abs(tail) > 1.0).sum()),
             "per_tap": per_tap,
-            "slope_per_tap": dict(zip(("mean", "se"), _mean_se(slopes)))}
+            "slope_per_tap": _mean_se(slopes)}
 
 
 def width_rows(ref: dict, leg: dict, a: float, area: float) -> dict:
@@ -87,23 +87,8 @@ def width_rows(ref: dict, leg: dict, a: float, area: float) -> dict:
     t = list(TAIL)
     we = ((ev[:n] - eb[:n]) / area)[:, t].mean(axis=1)
     wd = ((dv[:n] - db[:n]) / area)[:, t].mean(axis=1)
-    return {"edmd": dict(zip(("mean", "se"), _mean_se(we))), "dem": dict(zip(("mean", "se"), _mean_se(wd))),
-            "paired": dict(zip(("mean", "se"), _mean_se(wd - we)))}
-
-
-def rest_rows(stop: dict, rest: dict, a: float) -> dict:
-    """EDMD's paired Δφ/φ (%), V read at rest against at the stop, on the same trajectories:
-    per tap, and over the tail; the bulk volume too (read at the window's lowest-top instant)."""
-    out = {}
-    for m in ("volume", "bulk_volume"):
-        e, r = stop[m].ensembles[a], rest[m].ensembles[a]
-        n = min(len(e), len(r))
-        ok = np.isfinite(e[:n]).all(axis=1) & np.isfinite(r[:n]).all(axis=1)
-        rel = 100.0 * (e[:n][ok] / r[:n][ok] - 1.0)
-        out[m] = {"pairs": int(ok.sum()), "per_tap": [dict(zip(("mean", "se"), _mean_se(rel[:, t])))
-                                                       for t in range(rel.shape[1])],
-                  "tail": dict(zip(("mean", "se"), _mean_se(rel[:, list(TAIL)].mean(axis=1))))}
-    return out
+    return {"edmd": _mean_se(we), "dem": _mean_se(wd),
+            "paired": _mean_se(wd - we)}
 
 
 def _pm(x: dict, digits: int = 2) -> str:
@@ -172,7 +157,8 @@ def main(argv=None) -> None:
     out = {"folder": str(args.folder), "tail_taps": list(TAIL), "outlier_mads": OUTLIER_MADS, "legs": {}}
     if rest.exists():
         at_rest = {m: load_volumes(rest, measure=m) for m in measures}
-        out["rest"] = {f"{a:g}": rest_rows(stop, at_rest, a) for a in amplitudes}
+        # rest against stop on the same trajectories: the gap's own pairing, EDMD against itself
+        out["rest"] = {f"{a:g}": {m: gap_rows(stop, at_rest, a, m) for m in measures} for a in amplitudes}
     for leg in LEGS:
         stores = {m: load_volumes(args.folder / f"{leg}.h5", measure=m) for m in measures}
         for name, ref in refs.items():
